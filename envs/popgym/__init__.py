@@ -1,0 +1,1 @@
+"""POPGym-style memory tasks, our own numpy implementations with popgym 1.0.7 semantics."""

@@ -1,0 +1,1 @@
+"""Observation, action and episode-boundary adapters (installed as ``r2i_agent.wrappers``)."""
