@@ -51,9 +51,9 @@ POPGYM_FAMILIES: dict[str, tuple[str, str, tuple[dict[str, Any], ...]]] = {
         f"{_POP}.count_recall:CountRecall",
         "count how often the queried card class was dealt",
         (
-            {"num_decks": 1, "num_distinct_cards": "colors"},
-            {"num_decks": 2, "num_distinct_cards": "suits"},
-            {"num_decks": 4, "num_distinct_cards": "ranks"},
+            {"num_decks": 1, "deck_type": "colors"},
+            {"num_decks": 2, "deck_type": "suits"},
+            {"num_decks": 4, "deck_type": "ranks"},
         ),
     ),
     "HigherLower": (
