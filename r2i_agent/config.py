@@ -1,0 +1,301 @@
+"""Frozen configuration dataclasses and the named presets (paper Appendix C, Tables 1-2).
+
+``R2IConfig`` nests ``WorldModelConfig`` (with ``SSMConfig``) and ``ActorCriticConfig``.
+Every field name is unique across the tree, so ``config.override(batch_size=16,
+state_size=64)`` reaches any field by its name.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass, field
+from typing import Any, Literal
+
+SequenceModelName = Literal["s3m", "gru"]
+PolicyFeatures = Literal["output", "hidden", "full"]
+
+
+@dataclass(frozen=True)
+class SSMConfig:
+    """The S3M stack (paper §3.1, Appendix B)."""
+
+    n_layers: int = 3  # L, stacked SSM layers
+    state_size: int = 512  # P, complex state size per layer
+    n_blocks: int = 8  # J, HiPPO-N blocks used at initialisation
+    dt_min: float = 1e-3
+    dt_max: float = 1e-1
+    discretization: Literal["bilinear", "zoh"] = "bilinear"
+    scan: Literal["parallel", "sequential"] = "parallel"  # training-time scan over T
+
+
+@dataclass(frozen=True)
+class WorldModelConfig:
+    """Encoder, sequence model, heads and the world-model loss (paper Eq. 1-4)."""
+
+    sequence_model: SequenceModelName = "s3m"
+    units: int = 1024  # H, SSM model width and width of the in/out projections
+    deter: int = 512  # size of h_t (for the GRU, its recurrent state)
+    stoch: int = 32  # categorical latents
+    classes: int = 32  # classes per latent
+    unimix: float = 0.01
+    ssm: SSMConfig = field(default_factory=SSMConfig)
+    encoder_layers: int = 1
+    encoder_units: int = 512
+    cnn_depth: int = 32  # image encoder/decoder base depth d (channels d, 2d, 4d, 8d)
+    head_layers: int = 2  # reward, continue and vector-decoder MLPs
+    head_units: int = 512
+    reward_bins: int = 255
+    dyn_scale: float = 0.5
+    rep_scale: float = 0.1
+    free_nats: float = 1.0
+    model_lr: float = 1e-4
+    model_eps: float = 1e-8
+    model_clip: float = 1000.0
+    model_weight_decay: float = 0.0
+
+
+@dataclass(frozen=True)
+class ActorCriticConfig:
+    """Imagination, returns, actor and critic (paper Appendix D)."""
+
+    policy_features: PolicyFeatures = "hidden"
+    actor_layers: int = 2
+    actor_units: int = 512
+    imag_horizon: int = 15
+    gamma: float = 0.997
+    lam: float = 0.95
+    entropy: float = 3e-4
+    slow_critic_fraction: float = 0.02
+    slow_critic_reg: float = 1.0
+    retnorm_decay: float = 0.99
+    retnorm_max: float = 1.0
+    retnorm_low: float = 5.0  # percentile
+    retnorm_high: float = 95.0  # percentile
+    actor_lr: float = 3e-5
+    critic_lr: float = 3e-5
+    ac_eps: float = 1e-5
+    ac_clip: float = 100.0
+
+
+@dataclass(frozen=True)
+class R2IConfig:
+    """The whole agent: world model, actor-critic and the training loop (paper Algorithm 1)."""
+
+    world_model: WorldModelConfig = field(default_factory=WorldModelConfig)
+    actor_critic: ActorCriticConfig = field(default_factory=ActorCriticConfig)
+    batch_size: int = 4
+    batch_length: int = 1024
+    train_ratio: float = 64.0  # replayed steps per env step
+    buffer_size: int = 10_000_000  # FIFO capacity in env steps
+    learning_starts: int = 0  # random-policy prefill in env steps; 0 means batch_size*batch_length
+    preset: str = "small-memory"
+
+    def __post_init__(self) -> None:
+        checks = {
+            "batch_size": self.batch_size >= 1,
+            "batch_length": self.batch_length >= 2,
+            "train_ratio": self.train_ratio > 0,
+            "buffer_size": self.buffer_size >= self.batch_length,
+            "learning_starts": self.learning_starts >= 0,
+        }
+        for name, ok in checks.items():
+            if not ok:
+                raise ValueError(f"Invalid {name}={getattr(self, name)!r} in R2IConfig.")
+        wm, ac = self.world_model, self.actor_critic
+        if wm.sequence_model not in ("s3m", "gru"):
+            raise ValueError(f"sequence_model must be 's3m' or 'gru', got {wm.sequence_model!r}.")
+        if ac.policy_features not in ("output", "hidden", "full"):
+            raise ValueError(
+                f"policy_features must be 'output', 'hidden' or 'full', got {ac.policy_features!r}."
+            )
+        if wm.ssm.state_size % wm.ssm.n_blocks:
+            raise ValueError(
+                f"state_size={wm.ssm.state_size} must be a multiple of n_blocks={wm.ssm.n_blocks}."
+            )
+
+    @property
+    def prefill(self) -> int:
+        """Env steps collected with a random policy before training starts."""
+        return self.learning_starts or self.batch_size * self.batch_length
+
+    def override(self, **overrides: Any) -> R2IConfig:
+        """Return a copy with any nested field replaced by its (unique) name."""
+        return _override(self, dict(overrides))
+
+    def to_dict(self) -> dict[str, Any]:
+        return dataclasses.asdict(self)
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any]) -> R2IConfig:
+        wm = dict(data["world_model"])
+        wm["ssm"] = SSMConfig(**wm["ssm"])
+        return cls(
+            world_model=WorldModelConfig(**wm),
+            actor_critic=ActorCriticConfig(**data["actor_critic"]),
+            **{k: v for k, v in data.items() if k not in ("world_model", "actor_critic")},
+        )
+
+
+def field_names(config_type: type = R2IConfig) -> set[str]:
+    """Every overridable field name in the config tree."""
+    names: set[str] = set()
+    for f in dataclasses.fields(config_type):
+        sub = _DATACLASS_FIELDS.get(f.name)
+        if sub is None:
+            names.add(f.name)
+        else:
+            names |= field_names(sub)
+    return names
+
+
+_DATACLASS_FIELDS: dict[str, type] = {
+    "world_model": WorldModelConfig,
+    "actor_critic": ActorCriticConfig,
+    "ssm": SSMConfig,
+}
+
+
+def _override(config: Any, overrides: dict[str, Any]) -> Any:
+    known = field_names(type(config)) if type(config) is R2IConfig else None
+    if known is not None:
+        unknown = sorted(set(overrides) - known)
+        if unknown:
+            raise TypeError(
+                f"Unknown config field(s) {unknown}. Valid fields: {', '.join(sorted(known))}."
+            )
+    changes: dict[str, Any] = {}
+    for f in dataclasses.fields(config):
+        if f.name in _DATACLASS_FIELDS:
+            sub = getattr(config, f.name)
+            sub_names = field_names(type(sub))
+            mine = {k: overrides[k] for k in list(overrides) if k in sub_names}
+            if mine:
+                changes[f.name] = _override(sub, mine)
+        elif f.name in overrides:
+            changes[f.name] = overrides[f.name]
+    return dataclasses.replace(config, **changes)
+
+
+# --------------------------------------------------------------------------- presets
+
+
+def _small_memory() -> R2IConfig:
+    # Paper Table 1 "Small Memory" (BSuite, POPGym) with the POPGym MLP sizes of spec §2.2.
+    return R2IConfig(
+        world_model=WorldModelConfig(
+            units=1024, deter=512, ssm=SSMConfig(n_layers=3, state_size=512)
+        ),
+        actor_critic=ActorCriticConfig(policy_features="hidden"),
+        batch_size=4,
+        batch_length=1024,
+        train_ratio=64,
+        preset="small-memory",
+    )
+
+
+def _popgym() -> R2IConfig:
+    # chandar-lab/Recall2Imagine PR #4 (spec §2.2): units 1024, deter 512, P 512, 5 layers.
+    base = _small_memory()
+    return base.override(n_layers=5, preset="popgym")
+
+
+def _small() -> R2IConfig:
+    # Paper Table 1 "Small" (Atari, DMC): output-state policy as in DreamerV3.
+    return R2IConfig(
+        world_model=WorldModelConfig(
+            units=512,
+            deter=512,
+            ssm=SSMConfig(n_layers=5, state_size=192),
+            encoder_layers=2,
+            encoder_units=512,
+            cnn_depth=32,
+        ),
+        actor_critic=ActorCriticConfig(policy_features="output"),
+        batch_size=16,
+        batch_length=64,
+        train_ratio=512,
+        buffer_size=1_000_000,
+        preset="small",
+    )
+
+
+def _medium_memory() -> R2IConfig:
+    # Paper Table 1 "Medium Memory" (Memory Maze), with the mmaze values of spec §2.2.
+    return R2IConfig(
+        world_model=WorldModelConfig(
+            units=1024,
+            deter=2048,
+            ssm=SSMConfig(n_layers=5, state_size=512),
+            encoder_layers=4,
+            encoder_units=400,
+            cnn_depth=48,
+            head_layers=4,
+            head_units=1024,
+            dyn_scale=0.8,
+            rep_scale=0.2,
+            model_lr=3e-4,
+            model_clip=200.0,
+            model_weight_decay=1e-2,
+        ),
+        actor_critic=ActorCriticConfig(
+            policy_features="full",
+            actor_layers=4,
+            actor_units=1024,
+            entropy=1e-3,
+            actor_lr=1e-4,
+            critic_lr=1e-4,
+            ac_clip=200.0,
+        ),
+        batch_size=4,
+        batch_length=1024,
+        train_ratio=64,
+        preset="medium-memory",
+    )
+
+
+def _cpu() -> R2IConfig:
+    # Small enough to learn the short BSuite/POPGym memory tasks on 2 CPU cores in minutes.
+    return R2IConfig(
+        world_model=WorldModelConfig(
+            units=128,
+            deter=128,
+            stoch=16,
+            classes=16,
+            ssm=SSMConfig(n_layers=2, state_size=64),
+            encoder_layers=1,
+            encoder_units=128,
+            cnn_depth=16,
+            head_layers=1,
+            head_units=128,
+            model_lr=3e-4,
+        ),
+        actor_critic=ActorCriticConfig(
+            policy_features="hidden",
+            actor_layers=1,
+            actor_units=128,
+            actor_lr=1e-4,
+            critic_lr=1e-4,
+        ),
+        batch_size=16,
+        batch_length=32,
+        train_ratio=256,
+        buffer_size=200_000,
+        learning_starts=1024,
+        preset="cpu",
+    )
+
+
+PRESETS = {
+    "small-memory": _small_memory,
+    "popgym": _popgym,
+    "small": _small,
+    "medium-memory": _medium_memory,
+    "cpu": _cpu,
+}
+
+
+def get_preset(name: str) -> R2IConfig:
+    """A named preset: ``small-memory``, ``popgym``, ``small``, ``medium-memory`` or ``cpu``."""
+    if name not in PRESETS:
+        raise ValueError(f"Unknown preset {name!r}. Available presets: {', '.join(PRESETS)}.")
+    return PRESETS[name]()

@@ -1,0 +1,178 @@
+"""The core training loop (paper Algorithm 1): prefill, then collect, store and train.
+
+``Learner`` drives any SB3 ``VecEnv`` with an ``Agent``: it keeps the policy carry, turns
+VecEnv steps into replay records with correct episode boundaries, and runs jitted train
+steps at ``train_ratio`` replayed steps per env step. It works on its own (``learn``) and
+is what the ``R2I`` face drives.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+import jax
+import numpy as np
+from stable_baselines3.common.vec_env import VecEnv
+
+from r2i_agent.agent import FLAG_KEYS, Agent, TrainState
+from r2i_agent.config import R2IConfig
+from r2i_agent.replay import SequenceReplay
+from r2i_agent.spaces import from_env_action, to_env_action
+from r2i_agent.wrappers.episode import StepRecord, VecEpisodeTracker
+
+
+def obs_to_dict(agent: Agent, obs: Any) -> dict[str, np.ndarray]:
+    """A VecEnv observation (array or dict of arrays) -> the core's observation dict."""
+    if agent.obs_spec.is_dict:
+        return {k.name: np.asarray(obs[k.name]) for k in agent.obs_spec.keys}
+    return {"obs": np.asarray(obs)}
+
+
+class Learner:
+    """Collect -> store -> train, for one ``Agent`` on one SB3 ``VecEnv``."""
+
+    def __init__(
+        self,
+        config: R2IConfig,
+        venv: VecEnv,
+        seed: int = 0,
+        agent: Agent | None = None,
+        state: TrainState | None = None,
+    ) -> None:
+        self.config = config
+        self.venv = venv
+        self.n_envs = venv.num_envs
+        self.agent = agent or Agent(config, venv.observation_space, venv.action_space)
+        self.key = jax.random.key(seed)
+        self.key, init_key = jax.random.split(self.key)
+        self.state = state if state is not None else self.agent.init(init_key)
+        self.replay = SequenceReplay(config.buffer_size, self.n_envs, seed=seed)
+        self.tracker = VecEpisodeTracker(self.n_envs)
+        self.action_rng = np.random.default_rng(seed)
+        self.env_steps = 0  # vector steps x n_envs since the start of training
+        self.train_steps = 0
+        self.train_credit = 0.0
+        self.obs: Any = None
+        self.episode_start = np.ones(self.n_envs, bool)
+        self.carry = self.agent.initial_carry(self.n_envs)
+        self.last_metrics: dict[str, float] = {}
+
+    # ------------------------------------------------------------------ env side
+    def reset(self) -> None:
+        out = self.tracker.reset(self.venv.reset())
+        self.obs, self.episode_start = out.obs, out.episode_start
+        self.carry = self.agent.initial_carry(self.n_envs)
+
+    def next_key(self) -> jax.Array:
+        self.key, key = jax.random.split(self.key)
+        return key
+
+    def act(self, random: bool) -> np.ndarray:
+        """Core actions for the current obs; also advances the policy carry."""
+        params = (self.state.wm_params, self.state.actor_params)
+        carry, action = self.agent.policy_step(
+            params, self.carry, obs_to_dict(self.agent, self.obs), self.episode_start,
+            self.next_key(),
+        )  # fmt: skip
+        action = np.asarray(action)
+        if random:
+            env_action = np.stack([self.venv.action_space.sample() for _ in range(self.n_envs)])
+            action = from_env_action(self.agent.act_spec, env_action, self.n_envs)
+            carry = {**carry, "action": action}
+        self.carry = jax.tree.map(np.asarray, carry)
+        return action
+
+    def env_step(self, random: bool = False) -> tuple[Any, np.ndarray, np.ndarray, list[dict]]:
+        """One vector step: act, step the VecEnv, store the records. Returns the VecEnv output."""
+        action = self.act(random)
+        new_obs, rewards, dones, infos = self.venv.step(to_env_action(self.agent.act_spec, action))
+        out = self.tracker.step(new_obs, rewards, dones, infos)
+        dummy = np.zeros(self.agent.action_shape, self.agent.action_dtype)
+        for i, env_records in enumerate(out.records):
+            for record in env_records:
+                self.store(i, record, dummy if record.is_last else action[i])
+        self.obs, self.episode_start = out.obs, out.episode_start
+        self.env_steps += self.n_envs
+        return new_obs, rewards, dones, infos
+
+    def store(self, env_index: int, record: StepRecord, action: np.ndarray) -> None:
+        obs = record.obs if self.agent.obs_spec.is_dict else {"obs": record.obs}
+        step = {k.name: np.asarray(obs[k.name], k.dtype) for k in self.agent.obs_spec.keys}
+        step["action"] = np.asarray(action, self.agent.action_dtype)
+        step["reward"] = np.float32(record.reward)
+        for flag in FLAG_KEYS:
+            step[flag] = np.bool_(getattr(record, flag))
+        self.replay.add_env(env_index, step)
+
+    # ------------------------------------------------------------------ train side
+    @property
+    def prefilling(self) -> bool:
+        return self.env_steps < self.config.prefill
+
+    def train_due(self) -> int:
+        """Add this vector step's credit; the number of train steps now due."""
+        if self.prefilling or not self.replay.can_sample(self.config.batch_length):
+            return 0
+        cfg = self.config
+        self.train_credit += self.n_envs * cfg.train_ratio / (cfg.batch_size * cfg.batch_length)
+        due = int(self.train_credit)
+        self.train_credit -= due
+        return due
+
+    def train(self, steps: int) -> dict[str, float]:
+        """Run ``steps`` jitted train steps on fresh replay batches."""
+        metrics = None
+        for _ in range(steps):
+            batch = self.replay.sample(self.config.batch_size, self.config.batch_length)
+            self.state, metrics = self.agent.train_step(self.state, batch, self.next_key())
+            self.train_steps += 1
+        if metrics is not None:
+            self.last_metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
+        return self.last_metrics
+
+    def learn(
+        self, total_steps: int, on_step: Callable[[Learner, tuple], bool] | None = None
+    ) -> Learner:
+        """Run until ``total_steps`` more env steps; ``on_step`` returning False stops early."""
+        if self.obs is None:
+            self.reset()
+        target = self.env_steps + total_steps
+        while self.env_steps < target:
+            output = self.env_step(random=self.prefilling)
+            self.train(self.train_due())
+            if on_step is not None and on_step(self, output) is False:
+                break
+        return self
+
+
+def evaluate(
+    agent: Agent,
+    state: TrainState,
+    venv: VecEnv,
+    n_episodes: int,
+    seed: int = 0,
+    deterministic: bool = True,
+) -> np.ndarray:
+    """Returns of ``n_episodes`` complete episodes with the agent's memory carried along."""
+    venv.seed(seed)
+    obs = venv.reset()
+    carry = agent.initial_carry(venv.num_envs)
+    episode_start = np.ones(venv.num_envs, bool)
+    key = jax.random.key(seed)
+    running = np.zeros(venv.num_envs)
+    returns: list[float] = []
+    params = (state.wm_params, state.actor_params)
+    while len(returns) < n_episodes:
+        key, step_key = jax.random.split(key)
+        carry, action = agent.policy_step(
+            params, carry, obs_to_dict(agent, obs), episode_start, step_key,
+            deterministic=deterministic,
+        )  # fmt: skip
+        obs, rewards, dones, _ = venv.step(to_env_action(agent.act_spec, np.asarray(action)))
+        running += rewards
+        episode_start = np.asarray(dones).astype(bool)
+        for i in np.flatnonzero(episode_start):
+            returns.append(float(running[i]))
+            running[i] = 0.0
+    return np.asarray(returns[:n_episodes])
