@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 from gymnasium import spaces
-from r2i_agent.envs.bsuite.memory_chain import BsuiteChainEnv
+from r2i_agent.envs.bsuite._base import BsuiteChainEnv
 
 EPISODE_LEN = 100
 REWARD_TIMESTEPS = (1, 3, 10, 30, 100)
