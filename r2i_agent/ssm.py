@@ -178,7 +178,7 @@ def _broadcast_scan_inputs(
             raise ValueError(f"{name} must end in P={P}, got shape {arr.shape}")
     a_batch: tuple[int, ...] = ()
     if a.ndim > 1:
-        if a.ndim < 2 or a.shape[-2] != T:
+        if a.shape[-2] != T:
             raise ValueError(f"a must be (P,) or (..., T={T}, P={P}), got shape {a.shape}")
         a_batch = a.shape[:-2]
     batch = jnp.broadcast_shapes(
@@ -198,7 +198,8 @@ def resettable_scan(
     a'_t = (1 − d_t)·a_t and b'_t = bu_t + d_t·a_t·x_init, and x0 into the first leaf,
     b'_0 += a'_0·x0; then the plain :func:`scan_operator` is scanned. This is exactly
     associative for any x_init (unlike R2I's ``init`` operator, spec §1.4 pitfall 2) and
-    aligns a reset with the flag of its own step (pitfall 1).
+    aligns a reset with the flag of its own step (pitfall 1). Differentiation (forward and
+    reverse mode) goes through an exact custom JVP that is itself a linear scan.
 
     Args:
         a: complex64 (P,) or (..., T, P) per-step decay Λ̄.
@@ -224,8 +225,32 @@ def resettable_scan(
     a_leaf = (1.0 - d) * a_full
     b_leaf = bu + d * a_full * x_init
     b_leaf = b_leaf.at[..., 0, :].add(a_leaf[..., 0, :] * x0)
-    _, xs = jax.lax.associative_scan(scan_operator, (a_leaf, b_leaf), axis=len(batch))
+    return _linear_scan(a_leaf, b_leaf, len(batch))
+
+
+def _shift_right(x: jax.Array, axis: int) -> jax.Array:
+    """x_{t-1} along ``axis`` with a zero at t = 0."""
+    T = x.shape[axis]
+    first = jnp.zeros_like(jax.lax.slice_in_dim(x, 0, 1, axis=axis))
+    return jnp.concatenate([first, jax.lax.slice_in_dim(x, 0, T - 1, axis=axis)], axis=axis)
+
+
+@functools.partial(jax.custom_jvp, nondiff_argnums=(2,))
+def _linear_scan(a: jax.Array, b: jax.Array, axis: int) -> jax.Array:
+    """x_t = a_t·x_{t−1} + b_t with x_{−1} = 0 (a_0 is unused), by ``associative_scan``."""
+    _, xs = jax.lax.associative_scan(scan_operator, (a, b), axis=axis)
     return xs
+
+
+@_linear_scan.defjvp
+def _linear_scan_jvp(axis: int, primals: tuple, tangents: tuple) -> tuple[jax.Array, jax.Array]:
+    # The tangent of a linear recurrence is the same recurrence driven by δa_t·x_{t−1} + δb_t.
+    # Writing it out (instead of differentiating through the scan tree) is exact and roughly
+    # halves XLA compile time of the backward pass; reverse mode transposes this linear scan.
+    a, b = primals
+    da, db = tangents
+    xs = _linear_scan(a, b, axis)
+    return xs, _linear_scan(a, da * _shift_right(xs, axis) + db, axis)
 
 
 def scan_step(

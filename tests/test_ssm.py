@@ -249,6 +249,22 @@ def test_reset_alignment_and_jit():
     np.testing.assert_allclose(np.asarray(xs[:, 0]), np.array(expect), rtol=1e-6)
 
 
+def test_forward_mode_matches_sequential():
+    """jax.jvp through the parallel scan (custom JVP) equals jvp through the lax.scan loop."""
+    c = _make_case(7)  # T=8, batch (2, 2), a full, resets at t=0
+    rng = np.random.default_rng(11)
+    primals = [jnp.asarray(c[k], jnp.complex64) for k in ("a", "bu", "x0", "x_init")]
+    tangents = [jnp.asarray(_crandn(rng, p.shape), jnp.complex64) for p in primals]
+
+    def f(fn):
+        return lambda a, bu, x0, xi: fn(a, bu, c["d"], x0, xi)
+
+    xs_p, dxs_p = jax.jvp(f(resettable_scan), primals, tangents)
+    xs_s, dxs_s = jax.jvp(f(sequential_scan), primals, tangents)
+    np.testing.assert_allclose(xs_p, xs_s, rtol=1e-5, atol=1e-5)
+    np.testing.assert_allclose(dxs_p, dxs_s, rtol=1e-5, atol=1e-5)
+
+
 def _random_leaf(rng, shape, reset):
     a = rng.uniform(0.2, 1.0, shape) * np.exp(1j * rng.uniform(-3, 3, shape))
     b = _crandn(rng, shape)
