@@ -59,8 +59,15 @@ class Learner:
         self.last_metrics: dict[str, float] = {}
 
     # ------------------------------------------------------------------ env side
-    def reset(self) -> None:
-        out = self.tracker.reset(self.venv.reset())
+    def reset(self, obs: Any = None) -> None:
+        """Start every env's episode afresh and reset the policy carry.
+
+        ``obs`` is the batched observation a ``venv.reset()`` the caller already made returned
+        (SB3's ``_setup_learn`` resets the env itself); without it, ``venv.reset()`` is called.
+        """
+        if obs is None:
+            obs = self.venv.reset()
+        out = self.tracker.reset(obs)
         self.obs, self.episode_start = out.obs, out.episode_start
         self.carry = self.agent.initial_carry(self.n_envs)
 
