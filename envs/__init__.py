@@ -1,4 +1,4 @@
-"""Bundled memory environments: POPGym-style tasks and BSuite ports (installed as ``r2i_agent.envs``)."""
+"""Bundled memory environments: POPGym-style tasks and BSuite ports (``r2i_agent.envs``)."""
 
 from r2i_agent.envs.registration import (
     BundledEnv,

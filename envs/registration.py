@@ -121,7 +121,31 @@ POPGYM_FAMILIES: dict[str, tuple[str, str, tuple[dict[str, Any], ...]]] = {
 }
 
 # bsuite 0.3.6 sweeps (experiments/memory_len, memory_size, discounting_chain).
-MEMORY_LENGTHS = (1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 12, 14, 17, 20, 25, 30, 40, 50, 60, 70, 80, 90, 100)
+MEMORY_LENGTHS = (
+    1,
+    2,
+    3,
+    4,
+    5,
+    6,
+    7,
+    8,
+    9,
+    10,
+    12,
+    14,
+    17,
+    20,
+    25,
+    30,
+    40,
+    50,
+    60,
+    70,
+    80,
+    90,
+    100,
+)
 MEMORY_SIZES = (1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 12, 14, 17, 20, 25, 30, 40)
 DISCOUNTING_DELAYS = (1, 3, 10, 30, 100)
 
@@ -185,6 +209,9 @@ def register_envs() -> None:
         if env.env_id in gym.registry:
             continue
         gym.register(id=env.env_id, entry_point=env.entry_point, kwargs=dict(env.kwargs))
+    from r2i_agent.envs.memory_maze import register_memory_maze
+
+    register_memory_maze()
 
 
 def bundled_ids() -> list[str]:

@@ -58,11 +58,18 @@ class TrainState(NamedTuple):
     skipped: jax.Array  # int32 (3,), non-finite updates skipped: world model, actor, critic
 
 
+def _kernel_mask(params: Any) -> Any:
+    return jax.tree_util.tree_map_with_path(
+        lambda path, _: getattr(path[-1], "key", None) == "kernel", params
+    )
+
+
 def adam_chain(lr: float, eps: float, clip: float, weight_decay: float = 0.0):
     """Global-norm clip -> Adam -> (decoupled weight decay) -> -lr (spec §3.11)."""
     parts = [optax.clip_by_global_norm(clip), optax.scale_by_adam(eps=eps)]
     if weight_decay:
-        parts.append(optax.add_decayed_weights(weight_decay))
+        # Decoupled weight decay on dense/conv kernels only (spec §3.11).
+        parts.append(optax.add_decayed_weights(weight_decay, mask=_kernel_mask))
     parts.append(optax.scale(-lr))
     return optax.chain(*parts)
 
@@ -125,6 +132,8 @@ class Agent:
         self.actor_tx = adam_chain(ac_cfg.actor_lr, ac_cfg.ac_eps, ac_cfg.ac_clip)
         self.critic_tx = adam_chain(ac_cfg.critic_lr, ac_cfg.ac_eps, ac_cfg.ac_clip)
         self.feature_kind = ac_cfg.policy_features
+        self._carry_shapes: dict[str, tuple[tuple[int, ...], Any]] | None = None
+        self.init = jax.jit(self._init)
         self.train_step = jax.jit(self._train_step, donate_argnums=0)
         self.policy_step = jax.jit(self._policy_step, static_argnames="deterministic")
 
@@ -149,7 +158,8 @@ class Agent:
         return np.int64 if self.act_spec.discrete else np.float32
 
     # ------------------------------------------------------------------ init
-    def init(self, key: jax.Array) -> TrainState:
+    def _init(self, key: jax.Array) -> TrainState:
+        """Fresh parameters and optimiser states (jitted as ``init``)."""
         wm_key, actor_key, critic_key, obs_key = jax.random.split(key, 4)
         batch = self.dummy_batch(1, 2)
         obs = {k.name: batch[k.name] for k in self.obs_spec.keys}
@@ -176,11 +186,15 @@ class Agent:
     # ------------------------------------------------------------------ acting
     def initial_carry(self, n_envs: int) -> dict[str, np.ndarray]:
         """A zero policy carry for ``n_envs`` envs; pass ``is_first=True`` on its first use."""
-        shapes = jax.eval_shape(
-            lambda p: self.wm.apply(p, (n_envs,), method=WorldModel.initial),
-            jax.eval_shape(self.init, jax.random.key(0)).wm_params,
-        )
-        carry = {k: np.zeros(v.shape, v.dtype) for k, v in shapes.items()}
+        if self._carry_shapes is None:
+            params = jax.eval_shape(self._init, jax.random.key(0)).wm_params
+            shapes = jax.eval_shape(
+                lambda p: self.wm.apply(p, (1,), method=WorldModel.initial), params
+            )
+            self._carry_shapes = {k: (v.shape[1:], v.dtype) for k, v in shapes.items()}
+        carry = {
+            k: np.zeros((n_envs, *shape), dtype) for k, (shape, dtype) in self._carry_shapes.items()
+        }
         carry["action"] = np.zeros((n_envs, *self.action_shape), self.action_dtype)
         return carry
 
@@ -218,7 +232,7 @@ class Agent:
             self.wm_tx, wm_grads, state.wm_opt, state.wm_params, wm_loss
         )
         metrics["loss/world_model"] = wm_loss
-        metrics["grad_norm/world_model"] = optax.global_norm(wm_grads)
+        metrics["grad_norm/world_model"] = optax.tree.norm(wm_grads)
 
         # Imagination starts from every posterior state: (B, T, ...) -> (B * T, ...).
         start = jax.tree.map(lambda x: sg(x.reshape((-1, *x.shape[2:]))), post)
@@ -234,8 +248,12 @@ class Agent:
             self.actor_tx, actor_grads, state.actor_opt, state.actor_params, actor_loss
         )
         traj_feat, returns, weight, return_norm, ac_metrics = aux
+        # A skipped (non-finite) actor update must not poison the return statistics either.
+        return_norm = jax.tree.map(
+            lambda new, old: jnp.where(actor_skip, old, new), return_norm, state.return_norm
+        )
         metrics.update(ac_metrics)
-        metrics["grad_norm/actor"] = optax.global_norm(actor_grads)
+        metrics["grad_norm/actor"] = optax.tree.norm(actor_grads)
 
         critic_loss, critic_grads = jax.value_and_grad(self._critic_loss)(
             state.critic_params, state.slow_critic_params, traj_feat, returns, weight
@@ -244,7 +262,7 @@ class Agent:
             self.critic_tx, critic_grads, state.critic_opt, state.critic_params, critic_loss
         )
         metrics["loss/critic"] = critic_loss
-        metrics["grad_norm/critic"] = optax.global_norm(critic_grads)
+        metrics["grad_norm/critic"] = optax.tree.norm(critic_grads)
 
         frac = self.config.actor_critic.slow_critic_fraction
         slow = jax.tree.map(

@@ -186,7 +186,7 @@ def _shared_agent(
         if len(_AGENTS) >= _MAX_AGENTS:
             _AGENTS.pop(next(iter(_AGENTS)))
         agent = Agent(config, observation_space, action_space)
-        _AGENTS[key] = (agent, jax.jit(agent.init))
+        _AGENTS[key] = (agent, agent.init)
     return _AGENTS[key]
 
 

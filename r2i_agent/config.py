@@ -108,9 +108,40 @@ class R2IConfig:
             raise ValueError(
                 f"policy_features must be 'output', 'hidden' or 'full', got {ac.policy_features!r}."
             )
-        if wm.ssm.state_size % wm.ssm.n_blocks:
+        ssm = wm.ssm
+        positive = {
+            "units": wm.units, "deter": wm.deter, "stoch": wm.stoch, "classes": wm.classes,
+            "n_layers": ssm.n_layers, "state_size": ssm.state_size, "n_blocks": ssm.n_blocks,
+            "encoder_units": wm.encoder_units, "head_units": wm.head_units,
+            "cnn_depth": wm.cnn_depth, "actor_units": ac.actor_units,
+            "imag_horizon": ac.imag_horizon, "model_lr": wm.model_lr, "actor_lr": ac.actor_lr,
+            "critic_lr": ac.critic_lr, "dt_min": ssm.dt_min,
+        }  # fmt: skip
+        for name, value in positive.items():
+            if not value > 0:
+                raise ValueError(f"{name} must be positive, got {value!r}.")
+        ranges = {
+            "gamma": (ac.gamma, 0.0, 1.0), "lam": (ac.lam, 0.0, 1.0),
+            "unimix": (wm.unimix, 0.0, 1.0), "retnorm_decay": (ac.retnorm_decay, 0.0, 1.0),
+            "slow_critic_fraction": (ac.slow_critic_fraction, 0.0, 1.0),
+        }  # fmt: skip
+        for name, (value, low, high) in ranges.items():
+            if not low <= value <= high:
+                raise ValueError(f"{name} must lie in [{low}, {high}], got {value!r}.")
+        if ssm.dt_min > ssm.dt_max:
+            raise ValueError(f"dt_min={ssm.dt_min} must not exceed dt_max={ssm.dt_max}.")
+        if wm.reward_bins < 2:
+            raise ValueError(f"reward_bins must be at least 2, got {wm.reward_bins}.")
+        choices = {
+            "discretization": (ssm.discretization, ("bilinear", "zoh")),
+            "scan": (ssm.scan, ("parallel", "sequential")),
+        }
+        for name, (value, allowed) in choices.items():
+            if value not in allowed:
+                raise ValueError(f"{name} must be one of {allowed}, got {value!r}.")
+        if ssm.state_size % ssm.n_blocks:
             raise ValueError(
-                f"state_size={wm.ssm.state_size} must be a multiple of n_blocks={wm.ssm.n_blocks}."
+                f"state_size={ssm.state_size} must be a multiple of n_blocks={ssm.n_blocks}."
             )
 
     @property

@@ -83,12 +83,22 @@ def _is_image(space: spaces.Box) -> tuple[bool, bool]:
     return False, False
 
 
+def _require_zero_start(space: spaces.MultiDiscrete, what: str) -> None:
+    start = getattr(space, "start", None)
+    if start is not None and np.any(np.asarray(start) != 0):
+        raise ValueError(
+            f"{what}: MultiDiscrete spaces must start at 0 (got start={start!r}); shift the "
+            "values with an observation/action wrapper."
+        )
+
+
 def _obs_key(name: str, space: spaces.Space) -> ObsKey:
     if isinstance(space, spaces.Discrete):
         if space.start != 0:
             raise ValueError(f"Observation {name!r}: Discrete spaces must start at 0.")
         return ObsKey(name, "onehot", (), "int64", (int(space.n),))
     if isinstance(space, spaces.MultiDiscrete):
+        _require_zero_start(space, f"Observation {name!r}")
         nvec = tuple(int(n) for n in np.asarray(space.nvec).reshape(-1))
         return ObsKey(name, "onehot", tuple(space.shape), "int64", nvec)
     if isinstance(space, spaces.Box):
@@ -128,6 +138,7 @@ def action_spec(space: spaces.Space) -> ActionSpec:
             raise ValueError("Discrete action spaces must start at 0.")
         return ActionSpec("discrete", int(space.n))
     if isinstance(space, spaces.MultiDiscrete):
+        _require_zero_start(space, "MultiDiscrete action space")
         nvec = tuple(int(n) for n in np.asarray(space.nvec).reshape(-1))
         return ActionSpec("discrete", int(np.prod(nvec)), nvec=nvec, shape=tuple(space.shape))
     if isinstance(space, spaces.Box):

@@ -8,6 +8,7 @@ is what the ``R2I`` face drives.
 
 from __future__ import annotations
 
+import contextlib
 from collections.abc import Callable
 from typing import Any
 
@@ -49,7 +50,6 @@ class Learner:
         self.state = state if state is not None else self.agent.init(init_key)
         self.replay = SequenceReplay(config.buffer_size, self.n_envs, seed=seed)
         self.tracker = VecEpisodeTracker(self.n_envs)
-        self.action_rng = np.random.default_rng(seed)
         self.env_steps = 0  # vector steps x n_envs since the start of training
         self.train_steps = 0
         self.train_credit = 0.0
@@ -162,7 +162,8 @@ def evaluate(
     deterministic: bool = True,
 ) -> np.ndarray:
     """Returns of ``n_episodes`` complete episodes with the agent's memory carried along."""
-    venv.seed(seed)
+    with contextlib.suppress(AttributeError):  # e.g. SuperSuit's ConcatVecEnv has no seed()
+        venv.seed(seed)
     obs = venv.reset()
     carry = agent.initial_carry(venv.num_envs)
     episode_start = np.ones(venv.num_envs, bool)

@@ -204,12 +204,6 @@ def test_nan_batch_leaves_parameters_unchanged(s3m: Setup) -> None:
     assert int(after.updates) == int(before.updates) + 1
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="agent.py:299 + 263: the return-norm EMA is updated from the NaN returns of a skipped "
-    "update (guarded_update does not cover return_norm), so low/high become NaN for good, the "
-    "advantage scale max(1, NaN) is NaN and every later actor update is skipped",
-)
 def test_nan_batch_does_not_poison_later_updates(s3m: Setup) -> None:
     """After a skipped (non-finite) batch, training goes on normally: the return-norm state
     stays finite and the next clean batch updates every network."""
@@ -354,12 +348,6 @@ def test_world_model_weight_decay_on_kernels_not_ssm() -> None:
         np.testing.assert_array_equal(ups[name][0], 0.0)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="agent.py:80: the default group's add_decayed_weights has no mask, so LayerNorm "
-    "scale/bias, biases and the learned initial state are decayed too (spec §3.11: wd only on "
-    "/kernel or /w params)",
-)
 def test_world_model_weight_decay_skips_norms_and_biases() -> None:
     """Spec §3.11: no weight decay on LayerNorm scale/bias, biases, or init_* parameters."""
     ups = _weight_decay_updates()

@@ -196,9 +196,6 @@ def test_invalid_values_raise_in_constructor_and_from_dict() -> None:
         R2IConfig.from_dict(data)
 
 
-_UNVALIDATED = "R2IConfig.__post_init__ (config.py:93-115) does not validate this field"
-
-
 @pytest.mark.parametrize(
     "overrides",
     [
@@ -214,7 +211,6 @@ _UNVALIDATED = "R2IConfig.__post_init__ (config.py:93-115) does not validate thi
         pytest.param({"dt_min": 0.2, "dt_max": 0.1}, id="dt_range"),
     ],
 )
-@pytest.mark.xfail(strict=True, reason=_UNVALIDATED, raises=AssertionError)
 def test_other_invalid_values_raise_value_error(overrides: dict[str, Any]) -> None:
     """Out-of-range or unknown values of the other fields should be ValueErrors too."""
     try:

@@ -104,11 +104,6 @@ def test_unsupported_obs_raise_type_error(space: spaces.Space) -> None:
         obs_spec(space)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="spaces.py:91-93 ignores MultiDiscrete.start: values start..start+n-1 are one-hot "
-    "encoded as if they started at 0 (the top value becomes an all-zero one-hot)",
-)
 def test_multidiscrete_obs_with_nonzero_start_is_rejected() -> None:
     """A MultiDiscrete with start != 0 must be rejected like Discrete (or handled)."""
     with pytest.raises(ValueError, match="start"):
@@ -148,11 +143,6 @@ def test_unsupported_actions_raise_type_error(space: spaces.Space) -> None:
         action_spec(space)
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="spaces.py:130-132 ignores MultiDiscrete.start: to_env_action unravels to 0-based "
-    "sub-actions, so the env receives values below its start",
-)
 def test_multidiscrete_action_with_nonzero_start() -> None:
     """MultiDiscrete(start != 0) actions must be rejected, or converted with the offset."""
     space = spaces.MultiDiscrete([3, 2], start=[1, 5])
