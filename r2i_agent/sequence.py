@@ -63,6 +63,34 @@ class _LatentHeads(nn.Module):
     def posterior_from(self, x: jax.Array) -> jax.Array:
         return self._logits(self.obs_stats(self.obs_out(x)))
 
+    def _initial_state(self, batch_shape: tuple[int, ...], **extra: jax.Array) -> State:
+        """deter = tanh(w) (learned ``init_deter``), z = the prior's mode there, plus ``extra``."""
+        deter = jnp.tanh(self.init_deter)
+        logit = self.prior_logits(deter)
+        stoch = jax.nn.one_hot(jnp.argmax(logit, -1), self.cfg.classes)
+        state = {"deter": deter, "stoch": stoch, "logit": logit, **extra}
+        return jax.tree.map(lambda x: jnp.broadcast_to(x, batch_shape + x.shape), state)
+
+    def obs_step(
+        self,
+        state: State,
+        prev_action: jax.Array,
+        embed: jax.Array,
+        is_first: jax.Array,
+        key: jax.Array,
+    ) -> tuple[State, State]:
+        """Acting step: reset where ``is_first``, prior step ``img_step``, then the posterior.
+
+        Shared by both models; each provides ``initial``, ``img_step`` and ``posterior_logits``.
+        """
+        prior_key, post_key = jax.random.split(key)
+        state = reset_state(state, self.initial(is_first.shape), is_first)
+        prev_action = _where_first(is_first, jnp.zeros_like(prev_action), prev_action)
+        prior = self.img_step(state, prev_action, prior_key)
+        logit = self.posterior_logits(prior["deter"], embed)
+        post = {**prior, "logit": logit, "stoch": dists.sample_onehot(post_key, logit)}
+        return post, prior
+
 
 class S3M(_LatentHeads):
     """R2I's sequence model: u_t = f(z_{t-1}, a_{t-1}) -> L SSM layers -> h_t (paper §3.1)."""
@@ -90,15 +118,7 @@ class S3M(_LatentHeads):
 
     def initial(self, batch_shape: tuple[int, ...]) -> State:
         """The learned initial state: deter tanh(w), hidden x_init, stoch the prior mode."""
-        deter = jnp.tanh(self.init_deter)
-        logit = self.prior_logits(deter)
-        state = {
-            "deter": deter,
-            "stoch": jax.nn.one_hot(jnp.argmax(logit, -1), self.cfg.classes),
-            "logit": logit,
-            "hidden": self._x_init(),
-        }
-        return jax.tree.map(lambda x: jnp.broadcast_to(x, batch_shape + x.shape), state)
+        return self._initial_state(batch_shape, hidden=self._x_init())
 
     def _input(self, stoch: jax.Array, action: jax.Array) -> jax.Array:
         flat = stoch.reshape((*stoch.shape[:-2], -1))
@@ -121,23 +141,6 @@ class S3M(_LatentHeads):
         no_reset = jnp.zeros(u.shape[:-1], bool)
         y, hidden = self.stack.step(u, no_reset, state["hidden"], self._x_init())
         return self._output(y, hidden, key)
-
-    def obs_step(
-        self,
-        state: State,
-        prev_action: jax.Array,
-        embed: jax.Array,
-        is_first: jax.Array,
-        key: jax.Array,
-    ) -> tuple[State, State]:
-        """Acting step: reset where ``is_first``, prior step, then z_t ~ q(z_t | o_t)."""
-        prior_key, post_key = jax.random.split(key)
-        state = reset_state(state, self.initial(is_first.shape), is_first)
-        prev_action = _where_first(is_first, jnp.zeros_like(prev_action), prev_action)
-        prior = self.img_step(state, prev_action, prior_key)
-        logit = self.posterior_logits(prior["deter"], embed)
-        post = {**prior, "logit": logit, "stoch": dists.sample_onehot(post_key, logit)}
-        return post, prior
 
     def observe(
         self,
@@ -192,14 +195,8 @@ class GRURSSM(_LatentHeads):
         self.init_deter = self.param("init_deter", nn.initializers.zeros, (self.cfg.deter,))
 
     def initial(self, batch_shape: tuple[int, ...]) -> State:
-        deter = jnp.tanh(self.init_deter)
-        logit = self.prior_logits(deter)
-        state = {
-            "deter": deter,
-            "stoch": jax.nn.one_hot(jnp.argmax(logit, -1), self.cfg.classes),
-            "logit": logit,
-        }
-        return jax.tree.map(lambda x: jnp.broadcast_to(x, batch_shape + x.shape), state)
+        """The learned initial state: deter tanh(w), stoch the prior mode."""
+        return self._initial_state(batch_shape)
 
     def posterior_logits(self, deter: jax.Array, embed: jax.Array) -> jax.Array:
         return self.posterior_from(jnp.concatenate([deter, embed], -1))
@@ -210,22 +207,6 @@ class GRURSSM(_LatentHeads):
         deter = self.cell(x, state["deter"])
         logit = self.prior_logits(deter)
         return {"deter": deter, "stoch": dists.sample_onehot(key, logit), "logit": logit}
-
-    def obs_step(
-        self,
-        state: State,
-        prev_action: jax.Array,
-        embed: jax.Array,
-        is_first: jax.Array,
-        key: jax.Array,
-    ) -> tuple[State, State]:
-        prior_key, post_key = jax.random.split(key)
-        state = reset_state(state, self.initial(is_first.shape), is_first)
-        prev_action = _where_first(is_first, jnp.zeros_like(prev_action), prev_action)
-        prior = self.img_step(state, prev_action, prior_key)
-        logit = self.posterior_logits(prior["deter"], embed)
-        post = {**prior, "logit": logit, "stoch": dists.sample_onehot(post_key, logit)}
-        return post, prior
 
 
 def make_sequence_model(cfg: WorldModelConfig) -> nn.Module:
