@@ -1,0 +1,75 @@
+"""benchmarks/speed.py on its tiny setting: the JSON schema and the plot, no timing checks."""
+
+import importlib.util
+import json
+import pathlib
+
+import pytest
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def _load_speed():
+    spec = importlib.util.spec_from_file_location("speed", ROOT / "benchmarks" / "speed.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def tiny_run(tmp_path_factory):
+    speed = _load_speed()
+    out = tmp_path_factory.mktemp("speed")
+    result = speed.run("tiny", out, repeats=1)
+    return speed, out, result
+
+
+def test_writes_json_and_png(tiny_run):
+    speed, out, result = tiny_run
+    assert (out / "speed.png").stat().st_size > 0
+    data = json.loads((out / "speed.json").read_text())
+    for key in ("cpu_model", "cpu_count", "jax", "flax", "backend", "device"):
+        assert key in data["machine"]
+    assert data["mode"] == "tiny"
+    assert data["matmul_peak"]["flops_per_s"] > 0
+    assert data["xla_loop_check"]["counted_times"] > 0
+
+
+def test_records_schema(tiny_run):
+    _, out, _ = tiny_run
+    data = json.loads((out / "speed.json").read_text())
+    records = data["records"]
+    assert {(r["sequence_model"], r["scan"]) for r in records} == {
+        ("s3m", "parallel"),
+        ("gru", "parallel"),
+        ("s3m", "sequential"),
+    }
+    required = ("sequence_model", "batch_size", "batch_length", "units", "ssm_layers",
+                "train_step_ms", "wm_step_ms", "imagine_ms", "flops_per_step",
+                "device")  # fmt: skip
+    for r in records:
+        for key in required:
+            assert key in r
+        assert r["wm_step_ms"] > 0
+        assert r["functions"]["wm_step"]["compile_total_s"] is not None
+        if r["scan"] == "parallel":
+            assert r["train_step_ms"] > 0 and r["imagine_ms"] > 0
+            assert r["flops_per_step"] > 0
+            flops = r["functions"]["imagine"]["flops"]
+            assert flops["scans"] >= 1 and flops["flops"] >= flops["xla_flops"]
+            assert r["imagine_fraction_of_peak"] > 0
+            assert r["train_peak_bytes"] > 0
+    (ratio,) = data["ratios"]
+    assert ratio["gru_over_s3m_train"] > 0 and ratio["sequential_over_parallel_wm"] > 0
+    assert {(p["sequence_model"], p["n_envs"]) for p in data["predict"]} == {
+        ("s3m", 1),
+        ("s3m", 8),
+        ("gru", 1),
+        ("gru", 8),
+    }
+
+
+def test_markdown_table(tiny_run):
+    speed, _, result = tiny_run
+    table = speed.markdown(result)
+    assert "| tiny | 2 x 4 | s3m |" in table and "gru/s3m train" in table
