@@ -305,7 +305,9 @@ class Agent:
         states, actions = traj
         feat = features(states, self.feature_kind)  # (H + 1, K, F)
         reward_logits, cont_logit = self.wm.apply(
-            wm_params, features(states, "output"), method=WorldModel.heads
+            wm_params,
+            features(states, self.config.world_model.head_features),
+            method=WorldModel.heads,
         )
         bins = dists.twohot_bins(self.config.world_model.reward_bins)
         reward = dists.twohot_mean(reward_logits, bins)

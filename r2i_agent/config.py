@@ -43,6 +43,9 @@ class WorldModelConfig:
     encoder_units: int = 512
     cnn_depth: int = 32  # image encoder/decoder base depth d (channels d, 2d, 4d, 8d)
     head_layers: int = 2  # reward, continue and vector-decoder MLPs
+    # Inputs of the decoder, reward and continue heads: "output" (z, h) as in DreamerV3 and
+    # R2I, or "full" (z, h, x), which also exposes the SSM states (see benchmarks/README.md).
+    head_features: Literal["output", "full"] = "output"
     head_units: int = 512
     reward_bins: int = 255
     dyn_scale: float = 0.5
@@ -135,6 +138,7 @@ class R2IConfig:
         choices = {
             "discretization": (ssm.discretization, ("bilinear", "zoh")),
             "scan": (ssm.scan, ("parallel", "sequential")),
+            "head_features": (wm.head_features, ("output", "full")),
         }
         for name, (value, allowed) in choices.items():
             if value not in allowed:

@@ -145,7 +145,7 @@ class WorldModel(nn.Module):
         act = encode_action(self.act_spec, action)
         post, _ = self.obs_step(state0, act[:, 0], embed[:, 0], is_first[:, 0], key)
         self.img_step(post, act[:, 0], key)
-        feat = features(post, "output")
+        feat = features(post, self.cfg.head_features)
         self.heads(feat)
         self.decode(feat)
         if self.cfg.sequence_model == "s3m":
@@ -205,7 +205,7 @@ def world_model_loss(
     prev_action = shifted_actions(wm.act_spec, batch["action"])
     post, prior = observe(wm, params, embed, prev_action, is_first, state0, key)
 
-    feat = features(post, "output")
+    feat = features(post, cfg.head_features)
     recon = wm.apply(params, feat, method=WorldModel.decode)
     reward_logits, cont_logit = wm.apply(params, feat, method=WorldModel.heads)
     targets = decoder_targets(wm.obs_spec, obs, 2)

@@ -209,6 +209,7 @@ def test_invalid_values_raise_in_constructor_and_from_dict() -> None:
         pytest.param({"state_size": 0}, id="state_size"),
         pytest.param({"reward_bins": 1}, id="reward_bins"),
         pytest.param({"dt_min": 0.2, "dt_max": 0.1}, id="dt_range"),
+        pytest.param({"head_features": "hidden"}, id="head_features"),
     ],
 )
 def test_other_invalid_values_raise_value_error(overrides: dict[str, Any]) -> None:

@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from typing import Any
 
@@ -515,3 +516,24 @@ def test_features_of_model_states(s3m: Model) -> None:
     assert features(init, "output").shape == (B, S * K + D)
     assert features(init, "hidden").shape == (B, S * K + 2 * L * P)
     assert features(init, "full").shape == (B, S * K + D + 2 * L * P)
+
+
+def test_head_features_full_feeds_the_ssm_states_to_the_heads() -> None:
+    """``head_features="full"``: decoder, reward and continue heads read (z, h, x), i.e. their
+    first kernels take S*K + D + 2*L*P inputs; the default "output" takes S*K + D (spec §3.5)."""
+    dummy = {"obs": np.zeros((1, 2, OBS), np.float32)}
+    act, first = jnp.zeros((1, 2), jnp.int32), jnp.ones((1, 2), bool)
+    space, actions = spaces.Box(-1.0, 1.0, (OBS,), np.float32), spaces.Discrete(N_ACT)
+
+    def reward_head_width(kind: str) -> int:
+        cfg = dataclasses.replace(wm_config("s3m"), head_features=kind)
+        wm = WorldModel(cfg, obs_spec(space), action_spec(actions))
+        params = jax.eval_shape(
+            lambda k: wm.init(k, dummy, act, first, k, method=WorldModel.init_all),
+            jax.random.key(0),
+        )
+        reward = params["params"]["reward_head"]
+        return jax.tree.leaves(reward[sorted(reward)[0]])[0].shape[0]
+
+    assert reward_head_width("output") == S * K + D
+    assert reward_head_width("full") == S * K + D + 2 * L * P
