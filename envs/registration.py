@@ -212,6 +212,12 @@ def register_envs() -> None:
     from r2i_agent.envs.memory_maze import register_memory_maze
 
     register_memory_maze()
+    from r2i_agent.wrappers.dmc import register_dmc
+
+    register_dmc()
+    from r2i_agent.wrappers.atari import register_atari
+
+    register_atari()
 
 
 def bundled_ids() -> list[str]:
