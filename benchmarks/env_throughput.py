@@ -1,0 +1,248 @@
+"""Memory Maze env throughput and replay memory (issue 5, item 2).
+
+One command::
+
+    python benchmarks/env_throughput.py [--quick] [--out benchmarks/results]
+
+* **Throughput**: ``r2i/MemoryMaze-9x9-v0`` in SB3's ``SubprocVecEnv`` (one worker process per
+  env) for n_envs in {1, 2, 4} (``--quick``: {1, 2} and fewer steps), uniformly random actions.
+  The reset (maze build, ~2 s) is timed apart; then ``warmup`` vector steps are discarded and
+  ``steps`` vector steps are timed. Env steps/s = ``steps * n_envs / elapsed``.
+* **Replay memory**: a real :class:`r2i_agent.replay.SequenceReplay` is filled with real maze
+  steps, laid out as ``R2I``'s learner stores them (uint8 ``obs`` frame, int64 ``action``,
+  float32 ``reward``, the three bool flags). Reported: ``bytes_per_step()``, that times 1e6
+  (memory per million steps), and ``nbytes`` of the buffer at its (known) capacity.
+
+Writes ``<out>/env_throughput.json`` and ``<out>/env_throughput.png`` and prints a markdown table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import platform
+import sys
+import time
+from typing import Any
+
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+os.environ.setdefault("MUJOCO_GL", "osmesa")
+os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
+
+import gymnasium as gym  # noqa: E402
+import numpy as np  # noqa: E402
+
+ENV_ID = "r2i/MemoryMaze-9x9-v0"
+
+# mode -> (n_envs list, timed vector steps, warm-up vector steps, replay steps, replay capacity)
+PLANS: dict[str, dict[str, Any]] = {
+    "full": dict(n_envs=[1, 2, 4], steps=300, warmup=20, replay_steps=256, capacity=100_000),
+    "quick": dict(n_envs=[1, 2], steps=100, warmup=10, replay_steps=128, capacity=10_000),
+    "tiny": dict(n_envs=[1], steps=5, warmup=1, replay_steps=8, capacity=64),
+}
+
+
+def _make_env() -> gym.Env:
+    import r2i_agent  # noqa: F401  (registers the r2i/ ids in the worker process)
+
+    return gym.make(ENV_ID)
+
+
+def machine_info() -> dict[str, Any]:
+    cpu = platform.processor() or "unknown"
+    try:
+        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    try:
+        load = list(os.getloadavg())
+    except OSError:
+        load = None
+    return {
+        "cpu_model": cpu,
+        "cpu_count": os.cpu_count(),
+        "affinity_cores": len(os.sched_getaffinity(0)),
+        "load_average": load,
+        "platform": platform.platform(),
+        "python": sys.version.split()[0],
+        "mujoco_gl": os.environ.get("MUJOCO_GL"),
+    }
+
+
+def measure_throughput(n_envs: int, steps: int, warmup: int, seed: int = 0) -> dict[str, Any]:
+    """Random-action env steps/s of ``n_envs`` Memory Maze 9x9 envs in a ``SubprocVecEnv``."""
+    from stable_baselines3.common.vec_env import SubprocVecEnv
+
+    t0 = time.perf_counter()
+    venv = SubprocVecEnv([_make_env] * n_envs)
+    start_s = time.perf_counter() - t0
+    try:
+        venv.seed(seed)
+        venv.action_space.seed(seed)
+        t0 = time.perf_counter()
+        venv.reset()
+        reset_s = time.perf_counter() - t0
+        actions = [np.array([venv.action_space.sample() for _ in range(n_envs)])
+                   for _ in range(warmup + steps)]  # fmt: skip
+        for a in actions[:warmup]:
+            venv.step(a)
+        dones = 0
+        t0 = time.perf_counter()
+        for a in actions[warmup:]:
+            _, _, done, _ = venv.step(a)
+            dones += int(np.sum(done))
+        elapsed = time.perf_counter() - t0
+    finally:
+        venv.close()
+    return {
+        "n_envs": n_envs,
+        "vector_steps": steps,
+        "env_steps": steps * n_envs,
+        "warmup_vector_steps": warmup,
+        "elapsed_s": elapsed,
+        "env_steps_per_s": steps * n_envs / elapsed,
+        "vector_steps_per_s": steps / elapsed,
+        "episodes_ended": dones,
+        "start_workers_s": start_s,
+        "reset_s": reset_s,
+    }
+
+
+def measure_replay(replay_steps: int, capacity: int, seed: int = 0) -> dict[str, Any]:
+    """Fill a real ``SequenceReplay`` with real maze steps, in the learner's record layout."""
+    from r2i_agent.agent import FLAG_KEYS
+    from r2i_agent.replay import SequenceReplay
+
+    env = _make_env()
+    env.action_space.seed(seed)
+    replay = SequenceReplay(capacity, n_envs=1, seed=seed)
+    try:
+        obs, _ = env.reset(seed=seed)
+        first, reward = True, 0.0
+        for _ in range(replay_steps):
+            action = env.action_space.sample()
+            step = {
+                "obs": np.asarray(obs),
+                "action": np.int64(action),
+                "reward": np.float32(reward),
+            }
+            flags = {"is_first": first, "is_last": False, "is_terminal": False}
+            step.update({k: np.bool_(flags[k]) for k in FLAG_KEYS})
+            replay.add_env(0, step)
+            obs, reward, terminated, truncated, _ = env.step(action)
+            first = False
+            if terminated or truncated:
+                obs, _ = env.reset()
+                first = True
+    finally:
+        env.close()
+    sample = replay.sample(1, 1)
+    frame = sample["obs"]
+    per_step = replay.bytes_per_step()
+    return {
+        "env_id": ENV_ID,
+        "steps_added": replay_steps,
+        "capacity": capacity,
+        "keys": {k: {"dtype": str(v.dtype), "shape": list(v.shape[2:])} for k, v in sample.items()},
+        "obs_dtype": str(frame.dtype),
+        "obs_shape": list(frame.shape[2:]),
+        "bytes_per_step": per_step,
+        "frame_bytes_per_step": int(np.prod(frame.shape[2:])) * frame.dtype.itemsize,
+        "bytes_per_million_steps": per_step * 1_000_000,
+        "gib_per_million_steps": per_step * 1_000_000 / 2**30,
+        "nbytes": replay.nbytes,
+        "nbytes_expected": per_step * capacity,
+        "float32_frame_bytes_per_million_steps": int(np.prod(frame.shape[2:])) * 4 * 1_000_000,
+    }
+
+
+def run(mode: str, out: str | os.PathLike[str], seed: int = 0) -> dict[str, Any]:
+    plan = PLANS[mode]
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    throughput = [
+        measure_throughput(n, plan["steps"], plan["warmup"], seed) for n in plan["n_envs"]
+    ]
+    replay = measure_replay(plan["replay_steps"], plan["capacity"], seed)
+    result = {
+        "benchmark": "env_throughput",
+        "mode": mode,
+        "env_id": ENV_ID,
+        "vec_env": "stable_baselines3.common.vec_env.SubprocVecEnv",
+        "actions": "uniform random",
+        "plan": plan,
+        "machine": machine_info(),
+        "throughput": throughput,
+        "replay": replay,
+        "wall_s": time.perf_counter() - t0,
+    }
+    (out / "env_throughput.json").write_text(json.dumps(result, indent=2) + "\n")
+    plot(result, out / "env_throughput.png")
+    return result
+
+
+def plot(result: dict[str, Any], path: pathlib.Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    recs = result["throughput"]
+    n = [r["n_envs"] for r in recs]
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    ax = axes[0]
+    ax.bar([str(k) for k in n], [r["env_steps_per_s"] for r in recs], color="tab:blue")
+    ax.set_xlabel("n_envs (SubprocVecEnv workers)")
+    ax.set_ylabel("env steps / s (random actions)")
+    ax.set_title(f"{result['env_id']} throughput", fontsize=10)
+    rep = result["replay"]
+    ax = axes[1]
+    gib = 1e6 / 2**30
+    ax.bar(["uint8 (stored)", "float32 (if stored as float)"],
+           [rep["bytes_per_step"] * gib, rep["float32_frame_bytes_per_million_steps"] / 2**30],
+           color=["tab:green", "tab:gray"])  # fmt: skip
+    ax.set_ylabel("GiB per million steps")
+    ax.set_title("replay memory, 64x64x3 frames", fontsize=10)
+    m = result["machine"]
+    fig.suptitle(f"env_throughput.py --{result['mode']}: {m['cpu_model']} ({m['cpu_count']} cores, "
+                 f"shared), MUJOCO_GL={m['mujoco_gl']}", fontsize=9)  # fmt: skip
+    fig.tight_layout()
+    fig.savefig(path, dpi=100)
+    plt.close(fig)
+
+
+def markdown(result: dict[str, Any]) -> str:
+    lines = ["| n_envs | env steps/s | vector steps/s | reset s |", "|---|---|---|---|"]
+    for r in result["throughput"]:
+        lines.append(f"| {r['n_envs']} | {r['env_steps_per_s']:.1f} | "
+                     f"{r['vector_steps_per_s']:.1f} | {r['reset_s']:.2f} |")  # fmt: skip
+    rep = result["replay"]
+    lines += [
+        "",
+        f"Replay: {rep['bytes_per_step']} bytes/step ({rep['frame_bytes_per_step']} of them the "
+        f"{rep['obs_dtype']} frame), {rep['bytes_per_million_steps'] / 1e9:.2f} GB "
+        f"({rep['gib_per_million_steps']:.2f} GiB) per million steps; nbytes at capacity "
+        f"{rep['capacity']}: {rep['nbytes']} ({rep['nbytes'] / 2**20:.1f} MiB).",
+    ]
+    return "\n".join(lines)
+
+
+def main(argv: list[str] | None = None) -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="n_envs 1 and 2, few steps")
+    parser.add_argument("--out", default=str(pathlib.Path(__file__).parent / "results"))
+    parser.add_argument("--seed", type=int, default=0)
+    args = parser.parse_args(argv)
+    result = run("quick" if args.quick else "full", args.out, args.seed)
+    print(markdown(result))
+    print(f"\nwall {result['wall_s']:.0f} s; wrote {args.out}/env_throughput.json and .png")
+
+
+if __name__ == "__main__":
+    main()
