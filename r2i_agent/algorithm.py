@@ -517,6 +517,11 @@ class R2I(BaseAlgorithm):
         if env is None:
             return None
         if isinstance(env, str):
+            if env.startswith("ALE/"):
+                # ale-py's raw frames get DreamerV3's Atari preprocessing (64x64, repeat 4).
+                from r2i_agent.wrappers.atari import atari_id
+
+                env = atari_id(env)
             # make_vec_env wraps every copy in a Monitor.
             venv = make_vec_env(_make_env_fn(resolve_env_id(env)), n_envs=int(n_envs), seed=seed)
             obs_spec(venv.observation_space)

@@ -105,8 +105,9 @@ def test_r2i_smoke_on_pong():
     from r2i_agent import R2I
     from r2i_agent.algorithm import CnnPolicy
 
+    # ale-py's own id is routed through DreamerV3's preprocessing (r2i/atari-Pong-v0).
     model = R2I(
-        atari_id("ALE/Pong-v5"),
+        "ALE/Pong-v5",
         preset="cpu",
         batch_size=2,
         batch_length=16,
@@ -115,5 +116,6 @@ def test_r2i_smoke_on_pong():
         seed=0,
     )
     assert model.policy_class is CnnPolicy
+    assert model.observation_space.shape in ((64, 64, 3), (3, 64, 64))
     model.learn(160)
     assert model.num_timesteps >= 160

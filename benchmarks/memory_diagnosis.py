@@ -1,0 +1,183 @@
+"""Can the world model learn the reward of a memory task? A world-model-only diagnostic.
+
+The full agent cannot solve ``r2i/MemoryLength-10-v0`` before its world model predicts the
+terminal reward, which needs the context bit seen 10 steps earlier. This script collects
+random-policy data into replay, trains only the world model, and tracks the accuracy of the
+predicted reward sign on the terminal steps of episodes that lie wholly inside the window.
+
+Tasks: ``xor`` is bsuite's memory_len (+1 iff the last action equals the remembered bit);
+``noxor`` pays +1 iff the remembered bit is +1, whatever the action (pure memory, no XOR).
+
+    python benchmarks/memory_diagnosis.py [--quick] [--out benchmarks/results]
+
+writes ``memory_diagnosis.json`` and ``memory_diagnosis.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import time
+from pathlib import Path
+from typing import Any
+
+import gymnasium as gym
+import jax
+import numpy as np
+from r2i_agent.envs.bsuite.memory_chain import MemoryChain
+from stable_baselines3.common.vec_env import DummyVecEnv
+
+import r2i_agent  # noqa: F401  (registers the envs)
+from r2i_agent import distributions as dists
+from r2i_agent.agent import guarded_update
+from r2i_agent.config import get_preset
+from r2i_agent.train import Learner
+from r2i_agent.world_model import WorldModel, features, world_model_loss
+
+BASE = {"batch_size": 8, "batch_length": 32, "model_lr": 1e-3, "head_layers": 2}
+
+
+class NoXorChain(MemoryChain):
+    """MemoryChain whose terminal reward is +1 iff the context bit is 1, whatever the action."""
+
+    def step(self, action: Any):
+        obs, reward, terminated, truncated, info = super().step(action)
+        if terminated:
+            reward = 1.0 if self._context[self._query] == 1 else -1.0
+        return obs, reward, terminated, truncated, info
+
+
+def make_learner(task: str, memory_length: int, overrides: dict, seed: int) -> Learner:
+    def make() -> gym.Env:
+        if task == "noxor":
+            return NoXorChain(memory_length)
+        return gym.make(f"r2i/MemoryLength-{memory_length}-v0")
+
+    config = get_preset("cpu").override(**{**BASE, **overrides})
+    venv = DummyVecEnv([make for _ in range(8)])
+    venv.seed(seed)
+    return Learner(config, venv, seed=seed)
+
+
+def whole_episode_terminals(batch: dict[str, np.ndarray]) -> np.ndarray:
+    """Mask of terminal steps whose episode starts (time_remaining == 1) inside the window."""
+    mask = np.zeros(batch["is_last"].shape, bool)
+    for row in range(mask.shape[0]):
+        for start in np.flatnonzero(batch["is_first"][row]):
+            if batch["obs"][row, start, 0] != 1.0:
+                continue  # a window that begins mid-episode
+            ends = np.flatnonzero(batch["is_last"][row, start:])
+            if len(ends):
+                mask[row, start + ends[0]] = True
+    return mask
+
+
+def run_variant(
+    task: str, memory_length: int, overrides: dict, steps: int, every: int, seed: int = 0
+) -> dict[str, Any]:
+    learner = make_learner(task, memory_length, overrides, seed)
+    learner.reset()
+    for _ in range(2000 if steps > 1000 else 1000):
+        learner.env_step(random=True)
+    agent, cfg = learner.agent, learner.config
+
+    @jax.jit
+    def update(params, opt, batch, key):
+        def loss(p):
+            value, (metrics, _) = world_model_loss(p, agent.wm, batch, key)
+            return value, metrics
+
+        (value, metrics), grads = jax.value_and_grad(loss, has_aux=True)(params)
+        params, opt, _ = guarded_update(agent.wm_tx, grads, opt, params, value)
+        return params, opt, metrics
+
+    @jax.jit
+    def reward_mean(params, batch, key):
+        _, (_, post) = world_model_loss(params, agent.wm, batch, key)
+        feat = features(post, cfg.world_model.head_features)
+        logits, _ = agent.wm.apply(params, feat, method=WorldModel.heads)
+        return dists.twohot_mean(logits, dists.twohot_bins(cfg.world_model.reward_bins))
+
+    evaluation = learner.replay.sample(256, cfg.batch_length)
+    mask = whole_episode_terminals(evaluation)
+    params, opt = learner.state.wm_params, learner.state.wm_opt
+    curve, start = [], time.time()
+    for step in range(steps + 1):
+        if step % every == 0:
+            pred = np.asarray(reward_mean(params, evaluation, jax.random.key(0)))
+            acc = float(np.mean(np.sign(pred[mask]) == np.sign(evaluation["reward"][mask])))
+            curve.append({"step": step, "sign_accuracy": acc, "seconds": time.time() - start})
+            print(
+                f"  {task}-{memory_length} {overrides} step {step}: accuracy {acc:.3f}", flush=True
+            )
+        if step == steps:
+            break
+        batch = learner.replay.sample(cfg.batch_size, cfg.batch_length)
+        params, opt, _ = update(params, opt, batch, jax.random.key(step))
+    return {
+        "task": task,
+        "memory_length": memory_length,
+        "overrides": {**BASE, **overrides},
+        "terminals_evaluated": int(mask.sum()),
+        "curve": curve,
+    }
+
+
+def plan(quick: bool) -> tuple[list[tuple[str, int, dict]], int, int]:
+    variants = [
+        ("xor", 1, {}),
+        ("noxor", 10, {}),
+        ("noxor", 10, {"head_features": "full"}),
+        ("xor", 10, {"head_features": "full"}),
+    ]
+    if not quick:
+        variants += [("xor", 10, {}), ("xor", 10, {"sequence_model": "gru"})]
+    return variants, (1500 if quick else 4000), (250 if quick else 500)
+
+
+def plot(results: list[dict], path: Path) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(7, 4))
+    for r in results:
+        extra = {k: v for k, v in r["overrides"].items() if k not in BASE}
+        label = f"{r['task']}-{r['memory_length']} {extra or ''}".strip()
+        ax.plot(
+            [c["step"] for c in r["curve"]],
+            [c["sign_accuracy"] for c in r["curve"]],
+            "o-",
+            label=label,
+        )
+    ax.axhline(0.5, color="grey", lw=0.8, ls="--")
+    ax.set(xlabel="world-model updates", ylabel="terminal reward-sign accuracy", ylim=(0.3, 1.02))
+    ax.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> dict:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--quick", action="store_true", help="4 variants, 1500 updates each")
+    parser.add_argument("--out", default="benchmarks/results")
+    args = parser.parse_args(argv)
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    variants, steps, every = plan(args.quick)
+    results = [run_variant(t, m, o, steps, every) for t, m, o in variants]
+    report = {
+        "command": "python benchmarks/memory_diagnosis.py" + (" --quick" if args.quick else ""),
+        "machine": {"processor": platform.processor(), "jax": jax.__version__},
+        "results": results,
+    }
+    (out / "memory_diagnosis.json").write_text(json.dumps(report, indent=2))
+    plot(results, out / "memory_diagnosis.png")
+    return report
+
+
+if __name__ == "__main__":
+    main()
