@@ -29,7 +29,7 @@ from __future__ import annotations
 
 import functools
 from collections.abc import Sequence
-from typing import Literal
+from typing import Any, Literal
 
 import flax.linen as nn
 import jax
@@ -327,7 +327,32 @@ def _check_mode(mode: str) -> None:
         raise ValueError(f"mode must be one of {_MODES}, got {mode!r}")
 
 
-class S5SSM(nn.Module):
+class _SSMFields:
+    """Shared by the three SSM modules: the ``step`` shorthand, and the kwargs that hand their
+    common settings (state size, blocks, dt range, discretisation, C init) to a submodule."""
+
+    def step(
+        self,
+        u: jax.Array,
+        is_first: jax.Array | None,
+        x_prev: jax.Array,
+        x_init: jax.Array | None = None,
+    ) -> tuple[jax.Array, jax.Array]:
+        """One-step mode: ``u (..., H), is_first (...), x_prev -> (y (..., H), x)``."""
+        return self(u, is_first, x_prev, x_init, mode="step")
+
+    def _ssm_kwargs(self) -> dict[str, Any]:
+        return {
+            "state_size": self.state_size,
+            "n_blocks": self.n_blocks,
+            "dt_min": self.dt_min,
+            "dt_max": self.dt_max,
+            "discretization": self.discretization,
+            "c_init": self.c_init,
+        }
+
+
+class S5SSM(_SSMFields, nn.Module):
     """One S5 (MIMO, diagonal) SSM layer with resettable state (paper §3.1, Appendix B).
 
     Parameters (all float32):
@@ -435,18 +460,8 @@ class S5SSM(nn.Module):
         y = jnp.concatenate([xs.real, xs.imag], axis=-1).astype(u.dtype) @ w_out + D * u
         return y, xs
 
-    def step(
-        self,
-        u: jax.Array,
-        is_first: jax.Array | None,
-        x_prev: jax.Array,
-        x_init: jax.Array | None = None,
-    ) -> tuple[jax.Array, jax.Array]:
-        """One-step mode: ``u (..., H), is_first (...), x_prev (..., P) -> (y (..., H), x)``."""
-        return self(u, is_first, x_prev, x_init, mode="step")
 
-
-class SSMLayer(nn.Module):
+class SSMLayer(_SSMFields, nn.Module):
     """S5 SSM → GeLU → GLU → residual → post-LayerNorm (paper §3.1; spec §1.5).
 
     out = LayerNorm(u + Dense_H(g) ⊙ σ(Dense'_H(g))), g = gelu(S5(u)); flax default tanh
@@ -471,32 +486,14 @@ class SSMLayer(nn.Module):
         mode: Mode = "parallel",
     ) -> tuple[jax.Array, jax.Array]:
         H = u.shape[-1]
-        v, xs = S5SSM(
-            state_size=self.state_size,
-            n_blocks=self.n_blocks,
-            dt_min=self.dt_min,
-            dt_max=self.dt_max,
-            discretization=self.discretization,
-            c_init=self.c_init,
-            name="ssm",
-        )(u, is_first, x, x_init, mode)
+        v, xs = S5SSM(**self._ssm_kwargs(), name="ssm")(u, is_first, x, x_init, mode)
         g = nn.gelu(v)
         g = nn.Dense(H, name="glu_value")(g) * jax.nn.sigmoid(nn.Dense(H, name="glu_gate")(g))
         out = nn.LayerNorm(epsilon=1e-6, name="norm")(u + g)
         return out, xs
 
-    def step(
-        self,
-        u: jax.Array,
-        is_first: jax.Array | None,
-        x_prev: jax.Array,
-        x_init: jax.Array | None = None,
-    ) -> tuple[jax.Array, jax.Array]:
-        """One-step mode: ``u (..., H), is_first (...), x_prev (..., P) -> (out, x)``."""
-        return self(u, is_first, x_prev, x_init, mode="step")
 
-
-class SSMStack(nn.Module):
+class SSMStack(_SSMFields, nn.Module):
     """L stacked :class:`SSMLayer` s: the S3M sequence model f_θ (paper §3.1; spec §1.5).
 
     Call ``module(u, is_first, x, x_init, mode=...)``:
@@ -541,24 +538,8 @@ class SSMStack(nn.Module):
         y = u
         states = []
         for layer in range(L):
-            y, xs = SSMLayer(
-                state_size=P,
-                n_blocks=self.n_blocks,
-                dt_min=self.dt_min,
-                dt_max=self.dt_max,
-                discretization=self.discretization,
-                c_init=self.c_init,
-                name=f"layer_{layer}",
-            )(y, is_first, x[..., layer, :], x_init[..., layer, :], mode)
+            y, xs = SSMLayer(**self._ssm_kwargs(), name=f"layer_{layer}")(
+                y, is_first, x[..., layer, :], x_init[..., layer, :], mode
+            )
             states.append(xs)
         return y, jnp.stack(states, axis=-2)
-
-    def step(
-        self,
-        u: jax.Array,
-        is_first: jax.Array | None,
-        x_prev: jax.Array,
-        x_init: jax.Array | None = None,
-    ) -> tuple[jax.Array, jax.Array]:
-        """One-step mode: ``u (..., H), is_first (...), x_prev (..., L, P) -> (y, x)``."""
-        return self(u, is_first, x_prev, x_init, mode="step")
