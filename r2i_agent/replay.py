@@ -383,16 +383,8 @@ class SequenceReplay:
         path = os.fspath(path)
         state = self._state(copy=False)
         keys = list(state["data"])
-        meta = {
-            "format": _FORMAT,
-            "version": _VERSION,
-            "capacity": self.capacity,
-            "n_envs": self.n_envs,
-            "seed": self.seed,
-            "num_added": self._num_added,
-            "keys": keys,
-            "rng_state": state["rng_state"],
-        }
+        scalars = ("format", "version", "capacity", "n_envs", "seed", "num_added", "rng_state")
+        meta = {**{k: state[k] for k in scalars}, "keys": keys}
         arrays: dict[str, np.ndarray] = {
             _META_KEY: np.array(json.dumps(meta)),
             "pos": state["pos"],
