@@ -90,7 +90,7 @@ def _probe_gl(backend: str) -> bool:
     return proc.returncode == 0
 
 
-def select_gl_backend() -> str:
+def select_gl_backend(purpose: str = "Memory Maze") -> str:
     """Choose the headless MuJoCo backend and export it (``MUJOCO_GL``, ``PYOPENGL_PLATFORM``).
 
     A ``MUJOCO_GL`` already set (or a MuJoCo renderer already imported) is kept. Otherwise EGL,
@@ -107,7 +107,7 @@ def select_gl_backend() -> str:
             os.environ.setdefault("PYOPENGL_PLATFORM", backend)
             return backend
     raise RuntimeError(
-        "Memory Maze needs headless OpenGL, but neither EGL nor OSMesa could create a context. "
+        f"{purpose} needs headless OpenGL, but neither EGL nor OSMesa could create a context. "
         f"Install one: `apt-get install -y {_GL_PACKAGES['osmesa']}` (CPU, then "
         f"MUJOCO_GL=osmesa) or `apt-get install -y {_GL_PACKAGES['egl']}` (GPU/Mesa EGL, then "
         "MUJOCO_GL=egl); or set MUJOCO_GL yourself."

@@ -107,6 +107,26 @@ def test_pixel_env_obs():
     env.close()
 
 
+def test_pixel_env_picks_headless_gl_itself():
+    """With no MUJOCO_GL set, a pixel env chooses EGL or OSMesa on its own (as Memory Maze does)."""
+    import os
+    import subprocess
+
+    env = {k: v for k, v in os.environ.items() if k not in ("MUJOCO_GL", "PYOPENGL_PLATFORM")}
+    code = (
+        "import os, gymnasium as gym, r2i_agent\n"
+        "e = gym.make('r2i/dmc-cartpole-swingup-pixels-v0')\n"
+        "print(e.reset(seed=0)[0].shape, os.environ['MUJOCO_GL'])\n"
+        "e.close()\n"
+    )
+    out = subprocess.run(
+        [sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300
+    )
+    assert out.returncode == 0, out.stderr[-2000:]
+    shape, backend = out.stdout.strip().rsplit(" ", 1)
+    assert shape == "(64, 64, 3)" and backend in ("egl", "osmesa")
+
+
 def test_env_checkers():
     from stable_baselines3.common.env_checker import check_env as sb3_check_env
 

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 from typing import Any
 
+import jax
 import numpy as np
 import pytest
 from gymnasium import spaces as gym_spaces
@@ -132,3 +133,66 @@ def test_multi_agent_predictor_separate_states() -> None:
     assert not runner.episode_start["agent_0"]
     with pytest.raises(KeyError):
         runner.predict({"nobody": np.zeros(3)})
+
+
+# --------------------------------------------------------------- a built-in PettingZoo env
+def _pursuit(max_cycles: int) -> Any:
+    pursuit = pytest.importorskip("pettingzoo.sisl.pursuit_v5", reason="needs pygame")
+    return pursuit.parallel_env(max_cycles=max_cycles, n_pursuers=4, n_evaders=6)
+
+
+def test_pursuit_adapter_truncates_at_max_cycles() -> None:
+    """pettingzoo's Pursuit ends every episode by truncation at max_cycles, never termination."""
+    venv = ParallelEnvToVecEnv(_pursuit(max_cycles=12), seed=3)
+    assert venv.num_envs == 4 and venv.observation_space.shape == (7, 7, 3)
+    obs = venv.reset()
+    assert obs.shape == (4, 7, 7, 3)
+    rng = np.random.default_rng(0)
+    done_steps = []
+    for t in range(30):
+        obs, rew, dones, infos = venv.step(rng.integers(0, 5, venv.num_envs))
+        assert obs.shape == (4, 7, 7, 3) and rew.shape == (4,) and np.isfinite(rew).all()
+        if dones.any():
+            assert dones.all()
+            done_steps.append(t)
+            for info in infos:
+                assert info["TimeLimit.truncated"] is True
+                assert info["terminal_observation"].shape == (7, 7, 3)
+    assert done_steps == [11, 23]
+    # the same seed replays the same episode
+    first = ParallelEnvToVecEnv(_pursuit(max_cycles=12), seed=5).reset()
+    again = ParallelEnvToVecEnv(_pursuit(max_cycles=12), seed=5).reset()
+    np.testing.assert_array_equal(first, again)
+
+
+def test_r2i_learns_and_acts_on_pursuit() -> None:
+    """R2I trains with parameter sharing on Pursuit, and acts for each agent with its own memory."""
+    from r2i_agent import R2I
+
+    venv = ParallelEnvToVecEnv(_pursuit(max_cycles=20), seed=0)
+    model = R2I(
+        venv, preset="cpu", batch_size=2, batch_length=8, learning_starts=64, train_ratio=16,
+        seed=0,
+    )  # fmt: skip
+    model.learn(total_timesteps=160)
+    assert model.num_timesteps == 160
+    # 40 vector steps x 4 agents, plus each agent's last observation of its 2 episodes
+    assert len(model.replay_buffer) == 160 + 2 * 4
+    env = _pursuit(max_cycles=20)
+    runner = MultiAgentPredictor(model, env.possible_agents)
+    obs, _ = env.reset(seed=1)
+    steps = 0
+    while env.agents:
+        actions = runner.predict({a: obs[a] for a in env.agents}, deterministic=True)
+        assert set(actions) == set(env.agents)
+        assert all(env.action_space(a).contains(int(v)) for a, v in actions.items())
+        obs, *_ = env.step({a: int(v) for a, v in actions.items()})
+        steps += 1
+    assert steps == 20
+    states = [runner.states[a] for a in env.possible_agents]
+    assert all(s is not None for s in states)
+    # every agent carries its own memory: different observations, different states
+    leaves = [jax.tree.leaves(s) for s in states]
+    assert any(
+        not np.allclose(a, b) for other in leaves[1:] for a, b in zip(leaves[0], other, strict=True)
+    )

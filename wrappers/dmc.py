@@ -186,8 +186,8 @@ def make_dmc(
     """A dm_control suite task with DreamerV3's preprocessing (see the module docstring).
 
     :param pixels: observe ``(size, size, 3)`` uint8 frames from ``camera_id`` instead of the
-        proprioceptive state. Needs a working MuJoCo GL backend (``MUJOCO_GL=egl`` or
-        ``osmesa``).
+        proprioceptive state. The headless GL backend is chosen as for Memory Maze: a
+        ``MUJOCO_GL`` you set is kept, else EGL, else OSMesa.
     :param flatten: for proprio obs, one float32 Box (default) or shimmy's Dict of Boxes.
     :param render_mode: ``"rgb_array"`` renders ``size`` x ``size`` frames; pixel envs always
         render to ``rgb_array``.
@@ -195,6 +195,10 @@ def make_dmc(
     if size % 16:
         raise ValueError(f"size must be divisible by 16 for R2I's CNN, got {size}.")
     render_kwargs = {"width": int(size), "height": int(size), "camera_id": int(camera_id)}
+    if pixels or render_mode is not None:
+        from r2i_agent.envs.memory_maze import select_gl_backend
+
+        select_gl_backend("Rendering DMC")  # MUJOCO_GL if set, else EGL, else OSMesa
     if pixels:
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"Pixel DMC envs render to 'rgb_array', got {render_mode!r}.")
