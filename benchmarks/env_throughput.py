@@ -22,7 +22,6 @@ import argparse
 import json
 import os
 import pathlib
-import platform
 import sys
 import time
 from typing import Any
@@ -30,9 +29,11 @@ from typing import Any
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
+from common import machine_info  # noqa: E402
 
 ENV_ID = "r2i/MemoryMaze-9x9-v0"
 
@@ -48,30 +49,6 @@ def _make_env() -> gym.Env:
     import r2i_agent  # noqa: F401  (registers the r2i/ ids in the worker process)
 
     return gym.make(ENV_ID)
-
-
-def machine_info() -> dict[str, Any]:
-    cpu = platform.processor() or "unknown"
-    try:
-        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    try:
-        load = list(os.getloadavg())
-    except OSError:
-        load = None
-    return {
-        "cpu_model": cpu,
-        "cpu_count": os.cpu_count(),
-        "affinity_cores": len(os.sched_getaffinity(0)),
-        "load_average": load,
-        "platform": platform.platform(),
-        "python": sys.version.split()[0],
-        "mujoco_gl": os.environ.get("MUJOCO_GL"),
-    }
 
 
 def measure_throughput(n_envs: int, steps: int, warmup: int, seed: int = 0) -> dict[str, Any]:

@@ -28,7 +28,6 @@ import argparse
 import json
 import os
 import pathlib
-import platform
 import resource
 import statistics
 import sys
@@ -36,13 +35,14 @@ import time
 from typing import Any
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-import flax  # noqa: E402
 import gymnasium as gym  # noqa: E402
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import optax  # noqa: E402
+from common import machine_info  # noqa: E402
 from jax.extend import core as jcore  # noqa: E402
 
 import r2i_agent  # noqa: E402,F401  (registers the r2i/ envs)
@@ -83,31 +83,6 @@ VARIANTS = (("s3m", "parallel"), ("gru", "parallel"), ("s3m", "sequential"))
 
 
 # --------------------------------------------------------------------------- machine
-
-
-def machine_info() -> dict[str, Any]:
-    cpu = platform.processor() or "unknown"
-    try:
-        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    return {
-        "cpu_model": cpu,
-        "cpu_count": os.cpu_count(),
-        "affinity_cores": len(os.sched_getaffinity(0)),
-        "platform": platform.platform(),
-        "python": sys.version.split()[0],
-        "jax": jax.__version__,
-        "jaxlib": jax.lib.__version__ if hasattr(jax.lib, "__version__") else None,
-        "flax": flax.__version__,
-        "optax": optax.__version__,
-        "backend": jax.default_backend(),
-        "device": str(jax.devices()[0]),
-        "device_kind": jax.devices()[0].device_kind,
-    }
 
 
 def _timed(fn, *args) -> tuple[float, Any]:

@@ -1,0 +1,360 @@
+"""Helpers shared by the benchmark scripts: the machine description and agent runs.
+
+The scripts import this module as ``common`` after putting their own folder first on
+``sys.path``, so that works both for ``python benchmarks/x.py`` and for tests that load a
+script with ``importlib.util.spec_from_file_location``.
+
+Agent runs (used by ``memory.py`` and ``popgym.py``):
+
+* :class:`AgentSpec` names an agent and how to build it: ``R2I`` (``algo="r2i"``) or
+  sb3-contrib's ``RecurrentPPO("MlpLstmPolicy", env)`` (``algo="recurrent-ppo"``).
+* :func:`run_agent` trains one agent on one env id for a budget of env steps, in chunks of
+  ``eval_every`` steps, and after every chunk evaluates it with SB3's ``evaluate_policy``
+  (deterministic, ``n_episodes`` episodes, on a fresh env with a fixed seed, so every agent and
+  every evaluation point sees the same episodes).
+* :func:`run_grid` does that for every (task, agent, seed) and saves the JSON after each run.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import pathlib
+import platform
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+EVAL_SEED_OFFSET = 10_000
+"""Evaluation envs are seeded ``EVAL_SEED_OFFSET + seed``, apart from the training env."""
+
+
+# --------------------------------------------------------------------------- machine
+
+
+def _cpu_model() -> str:
+    cpu = platform.processor() or "unknown"
+    try:
+        for line in pathlib.Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return cpu
+
+
+def load_average() -> list[float] | None:
+    """The 1, 5 and 15 minute load averages, or ``None`` where the OS has none."""
+    try:
+        return [round(x, 2) for x in os.getloadavg()]
+    except OSError:
+        return None
+
+
+def machine_info() -> dict[str, Any]:
+    """CPU, cores, load, platform, Python, the JAX stack and JAX's backend and device."""
+    import flax
+    import jax
+    import optax
+
+    device = jax.devices()[0]
+    return {
+        "cpu_model": _cpu_model(),
+        "cpu_count": os.cpu_count(),
+        "affinity_cores": len(os.sched_getaffinity(0)),
+        "load_average": load_average(),
+        "platform": platform.platform(),
+        "python": sys.version.split()[0],
+        "jax": jax.__version__,
+        "jaxlib": getattr(jax.lib, "__version__", None),
+        "flax": flax.__version__,
+        "optax": optax.__version__,
+        "backend": jax.default_backend(),
+        "device": str(device),
+        "device_kind": device.device_kind,
+        "mujoco_gl": os.environ.get("MUJOCO_GL"),
+    }
+
+
+def code_version() -> dict[str, Any]:
+    """The git commit of the checkout and the tracked files modified in it (``git`` needed)."""
+    import subprocess
+
+    root = pathlib.Path(__file__).resolve().parents[1]
+
+    def git(*args: str) -> str:
+        return subprocess.run(["git", *args], cwd=root, capture_output=True, text=True,
+                              check=True).stdout.strip()  # fmt: skip
+
+    try:
+        modified = git("status", "--porcelain", "--untracked-files=no").splitlines()
+        return {"commit": git("rev-parse", "HEAD"), "modified": [m.split()[-1] for m in modified]}
+    except (OSError, subprocess.CalledProcessError):
+        return {"commit": None, "modified": None}
+
+
+def limit_torch_threads(n: int = 1) -> int:
+    """Run torch (RecurrentPPO) on ``n`` intra-op threads; return the number set.
+
+    On this project's shared 2-core machine torch's default (2 threads) made a 256-step
+    ``RecurrentPPO.learn`` take 63 s instead of 1.3 s: the threads spin against other jobs.
+    """
+    import torch
+
+    torch.set_num_threads(n)
+    return torch.get_num_threads()
+
+
+# --------------------------------------------------------------------------- agents
+
+
+@dataclass(frozen=True)
+class AgentSpec:
+    """An agent of a benchmark: its reported ``name``, its ``algo`` and constructor kwargs.
+
+    For ``algo="r2i"`` the kwargs go to ``R2I(env_id, seed=seed, **kwargs)`` (``preset``,
+    ``sequence_model``, config overrides); for ``algo="recurrent-ppo"`` to
+    ``RecurrentPPO("MlpLstmPolicy", env, seed=seed, **kwargs)`` (empty: the defaults).
+    """
+
+    name: str
+    algo: str
+    kwargs: dict[str, Any] = field(default_factory=dict)
+
+    def __post_init__(self) -> None:
+        if self.algo not in ("r2i", "recurrent-ppo"):
+            raise ValueError(f"algo must be 'r2i' or 'recurrent-ppo', got {self.algo!r}.")
+
+    def to_dict(self) -> dict[str, Any]:
+        """A JSON-ready description."""
+        return asdict(self)
+
+
+def needs_one_hot(env_id: str) -> bool:
+    """Whether ``env_id`` observes ``Discrete``/``MultiDiscrete`` values.
+
+    RecurrentPPO gets those one-hot encoded by ``OneHotObservation`` (the encoding SB3's own
+    preprocessing applies): SB3 2.x sizes its flatten layer with ``sum(nvec)``, a numpy int
+    that ``torch.nn.LSTM`` rejects for ``MultiDiscrete`` spaces. R2I one-hots them itself.
+    """
+    import gymnasium as gym
+    from gymnasium import spaces
+
+    import r2i_agent  # noqa: F401  (registers the r2i/ ids)
+
+    env = gym.make(env_id)
+    try:
+        return isinstance(env.observation_space, spaces.Discrete | spaces.MultiDiscrete)
+    finally:
+        env.close()
+
+
+def make_env(env_id: str, seed: int, one_hot: bool = False) -> Any:
+    """A one-env SB3 ``DummyVecEnv`` of ``env_id`` (``Monitor``-wrapped), seeded ``seed``."""
+    from stable_baselines3.common.env_util import make_vec_env
+
+    import r2i_agent  # noqa: F401  (registers the r2i/ ids)
+
+    wrapper = None
+    if one_hot:
+        from r2i_agent.wrappers.observation import OneHotObservation
+
+        wrapper = OneHotObservation
+    return make_vec_env(env_id, n_envs=1, seed=seed, wrapper_class=wrapper)
+
+
+def build_agent(spec: AgentSpec, env_id: str, seed: int) -> Any:
+    """The untrained model of ``spec`` on ``env_id`` with ``seed``."""
+    if spec.algo == "r2i":
+        from r2i_agent import R2I
+
+        return R2I(env_id, seed=seed, **spec.kwargs)
+    from sb3_contrib import RecurrentPPO
+
+    env = make_env(env_id, seed, one_hot=needs_one_hot(env_id))
+    return RecurrentPPO("MlpLstmPolicy", env, seed=seed, **spec.kwargs)
+
+
+def evaluate(model: Any, env_id: str, seed: int, n_episodes: int, one_hot: bool) -> dict:
+    """``evaluate_policy`` over ``n_episodes`` deterministic episodes on a fresh env.
+
+    The recurrent state is carried by ``evaluate_policy`` (it passes ``state`` and
+    ``episode_start`` to ``predict``). Returns the per-episode returns and lengths, their
+    mean and standard deviation.
+    """
+    import numpy as np
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    env = make_env(env_id, EVAL_SEED_OFFSET + seed, one_hot=one_hot)
+    try:
+        returns, lengths = evaluate_policy(
+            model, env, n_eval_episodes=n_episodes, deterministic=True,
+            return_episode_rewards=True,
+        )  # fmt: skip
+    finally:
+        env.close()
+    returns = [float(r) for r in returns]
+    return {
+        "mean_return": float(np.mean(returns)),
+        "std_return": float(np.std(returns)),
+        "returns": returns,
+        "lengths": [int(n) for n in lengths],
+    }
+
+
+def checkpoints(budget: int, eval_every: int) -> list[int]:
+    """Env-step counts at which to evaluate: every ``eval_every`` steps, and at ``budget``."""
+    if budget < 1 or eval_every < 1:
+        raise ValueError(f"budget and eval_every must be positive, got {budget}, {eval_every}.")
+    points = list(range(eval_every, budget, eval_every))
+    return [*points, budget]
+
+
+def ppo_rollout(spec: AgentSpec) -> int:
+    """Env steps in one RecurrentPPO rollout (``n_steps``, SB3's default 2048, one env)."""
+    return int(spec.kwargs.get("n_steps", 2048))
+
+
+def check_plan(specs: Sequence[AgentSpec], budget: int, eval_every: int) -> None:
+    """Raise ``ValueError`` unless every RecurrentPPO chunk is a whole number of rollouts.
+
+    RecurrentPPO collects whole ``n_steps`` rollouts, so an evaluation point that is not a
+    multiple of ``n_steps`` would give it more env steps than the other agents.
+    """
+    for spec in specs:
+        if spec.algo != "recurrent-ppo":
+            continue
+        rollout = ppo_rollout(spec)
+        bad = [p for p in checkpoints(budget, eval_every) if p % rollout]
+        if bad:
+            raise ValueError(
+                f"RecurrentPPO collects {rollout}-step rollouts; evaluation points {bad} are not "
+                "multiples of it (choose --steps as a multiple of the evaluation interval "
+                f"{eval_every})."
+            )
+
+
+def run_agent(
+    spec: AgentSpec,
+    env_id: str,
+    seed: int,
+    budget: int,
+    eval_every: int,
+    n_episodes: int,
+    eval_at_start: bool = False,
+) -> dict[str, Any]:
+    """Train ``spec`` on ``env_id`` for ``budget`` env steps, evaluating along the way.
+
+    Training runs in chunks (``learn(chunk, reset_num_timesteps=False)``) that end at
+    :func:`checkpoints`; each is followed by :func:`evaluate`. RecurrentPPO collects whole
+    rollouts, so for it every chunk must be a multiple of ``n_steps`` (checked), which keeps
+    the env-step count the same for every agent.
+
+    :return: ``env_steps`` (the model's real ``num_timesteps``), ``final_return`` (the last
+        evaluation's mean), ``curve`` (one point per evaluation), ``wall_s`` (build, training
+        and evaluation), ``train_s``, ``eval_s``.
+    """
+    points = checkpoints(budget, eval_every)
+    check_plan([spec], budget, eval_every)
+    one_hot = spec.algo == "recurrent-ppo" and needs_one_hot(env_id)
+    t_start = time.perf_counter()
+    model = build_agent(spec, env_id, seed)
+    build_s = time.perf_counter() - t_start
+    train_s = eval_s = 0.0
+    curve: list[dict[str, Any]] = []
+
+    def record_eval() -> None:
+        nonlocal eval_s
+        t = time.perf_counter()
+        ev = evaluate(model, env_id, seed, n_episodes, one_hot)
+        eval_s += time.perf_counter() - t
+        curve.append({"env_steps": int(model.num_timesteps),
+                      "elapsed_s": time.perf_counter() - t_start, **ev})  # fmt: skip
+
+    if eval_at_start:
+        record_eval()
+    done = 0
+    for point in points:
+        t = time.perf_counter()
+        model.learn(point - done, reset_num_timesteps=done == 0)
+        train_s += time.perf_counter() - t
+        done = point
+        record_eval()
+    env_steps = int(model.num_timesteps)
+    n_updates = int(getattr(model, "_n_updates", 0))
+    model.env.close()
+    return {
+        "agent": spec.name,
+        "algo": spec.algo,
+        "env_id": env_id,
+        "seed": seed,
+        "env_steps": env_steps,
+        "final_return": curve[-1]["mean_return"],
+        "wall_s": time.perf_counter() - t_start,
+        "build_s": build_s,
+        "train_s": train_s,
+        "eval_s": eval_s,
+        "n_updates": n_updates,  # gradient steps (SB3 counter; R2I: WM + actor + critic)
+        "eval_episodes": n_episodes,
+        "one_hot_observations": one_hot,
+        "curve": curve,
+    }
+
+
+def run_grid(
+    tasks: Sequence[tuple[str, str]],
+    agents: Sequence[AgentSpec],
+    seeds: Sequence[int],
+    budget: int,
+    eval_every: int,
+    episodes: Callable[[str], int],
+    finish: Callable[[dict[str, Any]], dict[str, Any]],
+    save: Callable[[list[dict[str, Any]]], None],
+    eval_at_start: bool = False,
+) -> list[dict[str, Any]]:
+    """:func:`run_agent` for every ``(task name, env id)`` x agent x seed.
+
+    :param episodes: evaluation episodes for a task name.
+    :param finish: adds the script's own fields (``task``, ``success``, ...) to a record.
+    :param save: called with all records so far after every run (partial results survive).
+    """
+    check_plan(agents, budget, eval_every)
+    records: list[dict[str, Any]] = []
+    total = len(tasks) * len(agents) * len(seeds)
+    for task, env_id in tasks:
+        for spec in agents:
+            for seed in seeds:
+                rec = run_agent(spec, env_id, seed, budget, eval_every, episodes(task),
+                                eval_at_start)  # fmt: skip
+                rec = finish({"task": task, **rec})
+                rec["load_average_after"] = load_average()
+                records.append(rec)
+                save(records)
+                print(f"[{len(records)}/{total}] {spec.name} {task} seed {seed}: final return "
+                      f"{rec['final_return']:.3f} after {rec['env_steps']} env steps, "
+                      f"{rec['wall_s']:.0f} s", flush=True)  # fmt: skip
+    return records
+
+
+def write_json(path: pathlib.Path, result: dict[str, Any]) -> None:
+    """Write ``result`` as indented JSON (atomically: a temporary file, then a rename)."""
+    tmp = path.with_suffix(path.suffix + ".tmp")
+    tmp.write_text(json.dumps(result, indent=1, default=str) + "\n")
+    tmp.replace(path)
+
+
+def command_line(script: str, argv: Sequence[str] | None) -> str:
+    """The command for the JSON: ``python benchmarks/<script> <args>``."""
+    args = list(sys.argv[1:] if argv is None else argv)
+    return " ".join(["python", f"benchmarks/{script}", *args])
+
+
+def mean_sd(values: Sequence[float]) -> str:
+    """``"m ± s"`` (population sd) of ``values``, or ``"m"`` for a single one."""
+    import numpy as np
+
+    if len(values) == 1:
+        return f"{values[0]:.2f}"
+    return f"{np.mean(values):.2f} ± {np.std(values):.2f}"

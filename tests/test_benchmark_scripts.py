@@ -1,0 +1,122 @@
+"""benchmarks/memory.py and benchmarks/popgym.py in their tiny modes: JSON schema, plot, table.
+
+Each tiny run trains every agent of its script for a few hundred env steps (most of the time is
+R2I's compilation). No timing or learning checks.
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import pathlib
+from types import ModuleType
+from typing import Any
+
+import pytest
+
+pytest.importorskip("sb3_contrib")
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+
+
+def _load(name: str) -> ModuleType:
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+RECORD_TYPES: dict[str, type | tuple[type, ...]] = {
+    "agent": str,
+    "task": str,
+    "seed": int,
+    "env_steps": int,
+    "final_return": float,
+    "wall_s": float,
+    "curve": list,
+}
+
+
+def _check_records(data: dict[str, Any], extra: dict[str, type]) -> None:
+    for key in ("machine", "command", "mode", "records"):
+        assert key in data
+    for key in ("cpu_model", "cpu_count", "load_average", "jax", "backend", "device"):
+        assert key in data["machine"]
+    assert data["mode"] == "tiny"
+    for rec in data["records"]:
+        for key, kind in {**RECORD_TYPES, **extra}.items():
+            assert isinstance(rec[key], kind), (key, rec[key])
+        assert rec["env_steps"] == data["budget"]["env_steps"]
+        assert rec["wall_s"] > 0
+        points = [p["env_steps"] for p in rec["curve"]]
+        assert points == sorted(points) and points[-1] == rec["env_steps"]
+        assert rec["final_return"] == rec["curve"][-1]["mean_return"]
+        for point in rec["curve"]:
+            assert isinstance(point["mean_return"], float)
+            assert len(point["returns"]) == rec["eval_episodes"]
+
+
+@pytest.fixture(scope="module")
+def memory_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[ModuleType, pathlib.Path, dict]:
+    memory = _load("memory")
+    out = tmp_path_factory.mktemp("memory")
+    return memory, out, memory.run("tiny", out)
+
+
+@pytest.fixture(scope="module")
+def popgym_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[ModuleType, pathlib.Path, dict]:
+    popgym = _load("popgym")
+    out = tmp_path_factory.mktemp("popgym")
+    return popgym, out, popgym.run("tiny", out)
+
+
+def test_memory_json_png_and_table(memory_run: tuple[ModuleType, pathlib.Path, dict]) -> None:
+    memory, out, result = memory_run
+    assert (out / "memory.png").stat().st_size > 0
+    data = json.loads((out / "memory.json").read_text())
+    assert data["records"] == json.loads(json.dumps(result["records"]))
+    assert data["budget"]["env_steps"] == memory.MODES["tiny"]["steps"]
+    _check_records(data, {"success": bool})
+    assert {r["agent"] for r in data["records"]} == {"r2i", "dreamerv3-gru", "recurrent-ppo"}
+    assert len(data["records"]) == 3 and {r["task"] for r in data["records"]} == {"MemoryLength-10"}
+    r2i = {a["name"]: a["kwargs"] for a in data["agents"]}
+    assert r2i["r2i"]["sequence_model"] == "s3m" and r2i["dreamerv3-gru"]["sequence_model"] == "gru"
+    table = memory.markdown(result)
+    for agent in ("r2i", "dreamerv3-gru", "recurrent-ppo"):
+        assert f"| {agent} | MemoryLength-10 | " in table
+
+
+def test_popgym_json_png_and_table(popgym_run: tuple[ModuleType, pathlib.Path, dict]) -> None:
+    popgym, out, result = popgym_run
+    assert (out / "popgym.png").stat().st_size > 0
+    data = json.loads((out / "popgym.json").read_text())
+    _check_records(data, {"best_return": float})
+    assert {r["agent"] for r in data["records"]} == {"r2i", "recurrent-ppo"}
+    for rec in data["records"]:  # evaluated before training too
+        assert [p["env_steps"] for p in rec["curve"]] == data["budget"]["eval_points"]
+    table = popgym.markdown(result)
+    for agent in ("r2i", "recurrent-ppo"):
+        assert f"| {agent} | RepeatPrevious-Easy | 1 | " in table
+
+
+def test_memory_success_rules() -> None:
+    memory = _load("memory")
+    assert memory.success("MemoryLength-30", [1.0] * 19 + [-1.0])  # mean 0.9
+    assert not memory.success("MemoryLength-30", [1.0] * 18 + [-1.0] * 2)
+    bonus = 1.0 + 0.1  # the env's own float sum
+    assert memory.success("DiscountingChain-10", [bonus] * 5)
+    assert not memory.success("DiscountingChain-10", [1.0] * 5)
+    assert memory.bonus_fraction([bonus, 1.0, 1.0, bonus]) == 0.5
+    assert memory.MODES["quick"]["seeds"] == 1 and memory.MODES["full"]["seeds"] >= 3
+    assert len(memory.MODES["full"]["tasks"]) == 7
+
+
+def test_ppo_budget_must_be_whole_rollouts() -> None:
+    memory = _load("memory")
+    common = memory.common
+    assert common.checkpoints(4096, 2048) == [2048, 4096]
+    assert common.checkpoints(5000, 2048) == [2048, 4096, 5000]
+    ppo = common.AgentSpec("recurrent-ppo", "recurrent-ppo", {})
+    common.check_plan([ppo], 4096, 2048)
+    with pytest.raises(ValueError, match="rollouts"):
+        common.check_plan([ppo], 5000, 2048)
