@@ -18,6 +18,7 @@ from __future__ import annotations
 import argparse
 import json
 import platform
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -29,7 +30,7 @@ from r2i_agent.envs.bsuite.memory_chain import MemoryChain
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import r2i_agent  # noqa: F401  (registers the envs)
-from r2i_agent import distributions as dists
+from r2i_agent import world_model as wm_lib
 from r2i_agent.agent import guarded_update
 from r2i_agent.config import get_preset
 from r2i_agent.train import Learner
@@ -97,7 +98,7 @@ def run_variant(
         _, (_, post) = world_model_loss(params, agent.wm, batch, key)
         feat = features(post, cfg.world_model.head_features)
         logits, _ = agent.wm.apply(params, feat, method=WorldModel.heads)
-        return dists.twohot_mean(logits, dists.twohot_bins(cfg.world_model.reward_bins))
+        return wm_lib.reward_mean(cfg.world_model, logits)
 
     evaluation = learner.replay.sample(256, cfg.batch_length)
     mask = whole_episode_terminals(evaluation)
@@ -164,18 +165,33 @@ def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="4 variants, 1500 updates each")
     parser.add_argument("--out", default="benchmarks/results")
+    parser.add_argument(
+        "--variant",
+        nargs=3,
+        metavar=("TASK", "LENGTH", "OVERRIDES"),
+        help='one variant only, e.g. xor 10 \'{"sequence_model": "gru"}\' (JSON config overrides)',
+    )
+    parser.add_argument("--steps", type=int, default=None, help="updates per variant")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     variants, steps, every = plan(args.quick)
+    if args.variant:
+        task, length, overrides = args.variant
+        variants = [(task, int(length), json.loads(overrides))]
+    steps = args.steps or steps
     results = [run_variant(t, m, o, steps, every) for t, m, o in variants]
+    name = "memory_diagnosis" if not args.variant else f"memory_diagnosis_{task}{length}"
     report = {
-        "command": "python benchmarks/memory_diagnosis.py" + (" --quick" if args.quick else ""),
+        "command": " ".join(["python benchmarks/memory_diagnosis.py", *(argv or sys.argv[1:])]),
         "machine": {"processor": platform.processor(), "jax": jax.__version__},
         "results": results,
     }
-    (out / "memory_diagnosis.json").write_text(json.dumps(report, indent=2))
-    plot(results, out / "memory_diagnosis.png")
+    if args.variant:
+        slug = "_".join(f"{k}-{v}" for k, v in variants[0][2].items())
+        name += f"_{slug}" if slug else ""
+    (out / f"{name}.json").write_text(json.dumps(report, indent=2))
+    plot(results, out / f"{name}.png")
     return report
 
 

@@ -2,7 +2,7 @@
 
 One command::
 
-    python benchmarks/speed.py [--quick] [--out benchmarks/results]
+    python benchmarks/speed.py [--quick | --gpu] [--out benchmarks/results]
 
 For every (setting, batch shape) it builds three agents, ``s3m`` (parallel scan), ``gru`` and
 ``s3m`` with ``scan="sequential"``, compiles their functions, then times them *interleaved*
@@ -74,11 +74,13 @@ SIZES: dict[str, dict[str, Any]] = {
 
 # (setting, [(batch_size, batch_length), ...]) per mode.
 PLANS: dict[str, list[tuple[str, list[tuple[int, int]]]]] = {
-    "quick": [("width256", [(16, 64), (4, 256)])],
+    "quick": [("width256", [(16, 64)])],
     "full": [("width256", [(16, 64), (4, 256), (4, 1024)]), ("popgym512", [(4, 1024)])],
+    # The GPU recipe (benchmarks/README.md): the reference-matched and paper-size settings.
+    "gpu": [("width256", [(16, 64), (4, 1024)]), ("popgym512", [(4, 1024)])],
     "tiny": [("tiny", [(2, 4)])],
 }
-REPEATS = {"quick": 3, "full": 5, "tiny": 1}
+REPEATS = {"quick": 2, "full": 5, "gpu": 5, "tiny": 1}
 VARIANTS = (("s3m", "parallel"), ("gru", "parallel"), ("s3m", "sequential"))
 
 
@@ -305,7 +307,7 @@ def predict_latency(setting: str, repeats: int) -> list[dict[str, Any]]:
 
 
 def run(mode: str, out_dir: str | os.PathLike[str], repeats: int | None = None) -> dict[str, Any]:
-    """Run plan ``mode`` ("quick", "full" or "tiny"), write speed.json + speed.png, return it."""
+    """Run plan ``mode`` ("quick", "full", "gpu", "tiny"); write speed.json + speed.png."""
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     repeats = repeats or REPEATS[mode]
@@ -485,11 +487,13 @@ def markdown(result: dict[str, Any]) -> str:
 
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="reduced set, at most 5 minutes")
+    mode = parser.add_mutually_exclusive_group()
+    mode.add_argument("--quick", action="store_true", help="reduced set, at most 5 minutes")
+    mode.add_argument("--gpu", action="store_true", help="the GPU recipe (paper-size settings)")
     parser.add_argument("--out", default=str(pathlib.Path(__file__).parent / "results"))
     parser.add_argument("--repeats", type=int, default=None)
     args = parser.parse_args(argv)
-    result = run("quick" if args.quick else "full", args.out, args.repeats)
+    result = run("quick" if args.quick else "gpu" if args.gpu else "full", args.out, args.repeats)
     print(markdown(result))
     print(f"\nwall {result['wall_s']:.0f} s; wrote {args.out}/speed.json and speed.png")
 

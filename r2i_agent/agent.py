@@ -36,7 +36,13 @@ from r2i_agent.actor_critic import (
 from r2i_agent.config import R2IConfig
 from r2i_agent.sequence import State
 from r2i_agent.spaces import action_spec, obs_spec
-from r2i_agent.world_model import WorldModel, encode_action, features, world_model_loss
+from r2i_agent.world_model import (
+    WorldModel,
+    encode_action,
+    features,
+    reward_mean,
+    world_model_loss,
+)
 
 sg = jax.lax.stop_gradient
 
@@ -224,7 +230,7 @@ class Agent:
     def _train_step(
         self, state: TrainState, batch: dict[str, jax.Array], key: jax.Array
     ) -> tuple[TrainState, dict[str, jax.Array]]:
-        wm_key, ac_key = jax.random.split(key)
+        wm_key, ac_key, start_key = jax.random.split(key, 3)
         (wm_loss, (metrics, post)), wm_grads = jax.value_and_grad(world_model_loss, has_aux=True)(
             state.wm_params, self.wm, batch, wm_key
         )
@@ -234,9 +240,15 @@ class Agent:
         metrics["loss/world_model"] = wm_loss
         metrics["grad_norm/world_model"] = optax.tree.norm(wm_grads)
 
-        # Imagination starts from every posterior state: (B, T, ...) -> (B * T, ...).
+        # Imagination starts from every posterior state: (B, T, ...) -> (B * T, ...), or from
+        # ``imag_starts`` of them drawn without replacement.
         start = jax.tree.map(lambda x: sg(x.reshape((-1, *x.shape[2:]))), post)
         start_cont = 1.0 - batch["is_terminal"].reshape(-1).astype(jnp.float32)
+        n_starts = self.config.actor_critic.imag_starts
+        if 0 < n_starts < start_cont.shape[0]:
+            pick = jax.random.permutation(start_key, start_cont.shape[0])[:n_starts]
+            start = jax.tree.map(lambda x: x[pick], start)
+            start_cont = start_cont[pick]
         # REINFORCE needs no gradient through the rollout: imagine once, outside the grad.
         traj = None
         if self.act_spec.discrete:
@@ -309,8 +321,8 @@ class Agent:
             features(states, self.config.world_model.head_features),
             method=WorldModel.heads,
         )
+        reward = reward_mean(self.config.world_model, reward_logits)
         bins = dists.twohot_bins(self.config.world_model.reward_bins)
-        reward = dists.twohot_mean(reward_logits, bins)
         cont = (cont_logit > 0).astype(jnp.float32).at[0].set(start_cont)
         value_feat = sg(feat) if self.act_spec.discrete else feat
         value = dists.twohot_mean(self.critic.apply(state.critic_params, value_feat), bins)

@@ -522,6 +522,11 @@ class R2I(BaseAlgorithm):
                 from r2i_agent.wrappers.atari import atari_id
 
                 env = atari_id(env)
+            elif env.startswith("dm_control/"):
+                # shimmy's raw DMC tasks get DreamerV3's preprocessing (repeat 2, flat obs).
+                from r2i_agent.wrappers.dmc import preprocessed_id
+
+                env = preprocessed_id(env)
             # make_vec_env wraps every copy in a Monitor.
             venv = make_vec_env(_make_env_fn(resolve_env_id(env)), n_envs=int(n_envs), seed=seed)
             obs_spec(venv.observation_space)

@@ -47,6 +47,9 @@ class WorldModelConfig:
     # R2I, or "full" (z, h, x), which also exposes the SSM states (see benchmarks/README.md).
     head_features: Literal["output", "full"] = "output"
     head_units: int = 512
+    # "twohot" (DreamerV3/R2I: 255 bins, linear in symlog space) or "symlog_mse" (one output,
+    # regressed onto symlog(r)); see benchmarks/README.md for when the latter learns faster.
+    reward_head: Literal["twohot", "symlog_mse"] = "twohot"
     reward_bins: int = 255
     dyn_scale: float = 0.5
     rep_scale: float = 0.1
@@ -65,6 +68,9 @@ class ActorCriticConfig:
     actor_layers: int = 2
     actor_units: int = 512
     imag_horizon: int = 15
+    # Imagination starts: 0 = every posterior state of the batch (paper, DreamerV3); n > 0 =
+    # n of them drawn without replacement each train step (cheaper on a CPU).
+    imag_starts: int = 0
     gamma: float = 0.997
     lam: float = 0.95
     entropy: float = 3e-4
@@ -120,6 +126,8 @@ class R2IConfig:
             "imag_horizon": ac.imag_horizon, "model_lr": wm.model_lr, "actor_lr": ac.actor_lr,
             "critic_lr": ac.critic_lr, "dt_min": ssm.dt_min,
         }  # fmt: skip
+        if ac.imag_starts < 0:
+            raise ValueError(f"imag_starts must be 0 (all) or positive, got {ac.imag_starts!r}.")
         for name, value in positive.items():
             if not value > 0:
                 raise ValueError(f"{name} must be positive, got {value!r}.")
@@ -139,6 +147,7 @@ class R2IConfig:
             "discretization": (ssm.discretization, ("bilinear", "zoh")),
             "scan": (ssm.scan, ("parallel", "sequential")),
             "head_features": (wm.head_features, ("output", "full")),
+            "reward_head": (wm.reward_head, ("twohot", "symlog_mse")),
         }
         for name, (value, allowed) in choices.items():
             if value not in allowed:

@@ -97,7 +97,8 @@ class WorldModel(nn.Module):
         self.image_decoders = {
             key.name: ConvDecoder(key.image_hwc, cfg.cnn_depth) for key in self.obs_spec.image_keys
         }
-        self.reward_head = MLP(cfg.head_layers, cfg.head_units, out=cfg.reward_bins, outscale=0.0)
+        reward_out = cfg.reward_bins if cfg.reward_head == "twohot" else 1
+        self.reward_head = MLP(cfg.head_layers, cfg.head_units, out=reward_out, outscale=0.0)
         self.cont_head = MLP(cfg.head_layers, cfg.head_units, out=1)
 
     # ---------------------------------------------------------------- encoder / decoder
@@ -118,7 +119,7 @@ class WorldModel(nn.Module):
         return out
 
     def heads(self, feat: jax.Array) -> tuple[jax.Array, jax.Array]:
-        """Reward logits (..., bins) and continue logit (...)."""
+        """Reward head output (..., bins or 1; see :func:`reward_mean`) and continue logit (...)."""
         return self.reward_head(feat), self.cont_head(feat)[..., 0]
 
     # ---------------------------------------------------------------- dynamics
@@ -209,14 +210,13 @@ def world_model_loss(
     recon = wm.apply(params, feat, method=WorldModel.decode)
     reward_logits, cont_logit = wm.apply(params, feat, method=WorldModel.heads)
     targets = decoder_targets(wm.obs_spec, obs, 2)
-    bins = dists.twohot_bins(cfg.reward_bins)
 
     terms: dict[str, jax.Array] = {}
     for key_spec in wm.obs_spec.keys:
         name = key_spec.name
         err = (recon[name] - targets[name]) ** 2
         terms[f"dec/{name}"] = err.reshape((*err.shape[:2], -1)).sum(-1)
-    terms["rew"] = dists.twohot_nll(reward_logits, batch["reward"].astype(jnp.float32), bins)
+    terms["rew"] = reward_loss(cfg, reward_logits, batch["reward"].astype(jnp.float32))
     cont_target = 1.0 - batch["is_terminal"].astype(jnp.float32)
     terms["con"] = optax_sigmoid_bce(cont_logit, cont_target)
     kl_dyn = dists.categorical_kl(sg(post["logit"]), prior["logit"])
@@ -231,8 +231,22 @@ def world_model_loss(
     metrics["wm/kl_rep"] = kl_rep.mean()
     metrics["wm/post_entropy"] = dists.categorical_entropy(post["logit"]).sum(-1).mean()
     metrics["wm/prior_entropy"] = dists.categorical_entropy(prior["logit"]).sum(-1).mean()
-    metrics["wm/reward_pred"] = dists.twohot_mean(reward_logits, bins).mean()
+    metrics["wm/reward_pred"] = reward_mean(cfg, reward_logits).mean()
     return loss, (metrics, post)
+
+
+def reward_loss(cfg: WorldModelConfig, out: jax.Array, reward: jax.Array) -> jax.Array:
+    """-log p(r): twohot NLL over symlog bins, or the symlog squared error (spec §3.4)."""
+    if cfg.reward_head == "symlog_mse":
+        return (out[..., 0] - dists.symlog(reward)) ** 2
+    return dists.twohot_nll(out, reward, dists.twohot_bins(cfg.reward_bins))
+
+
+def reward_mean(cfg: WorldModelConfig, out: jax.Array) -> jax.Array:
+    """The predicted reward from the reward head's output (..., bins or 1) -> (...)."""
+    if cfg.reward_head == "symlog_mse":
+        return dists.symexp(out[..., 0])
+    return dists.twohot_mean(out, dists.twohot_bins(cfg.reward_bins))
 
 
 def optax_sigmoid_bce(logit: jax.Array, target: jax.Array) -> jax.Array:

@@ -568,3 +568,24 @@ def test_slow_critic_ema(s3m: Setup) -> None:
         state.slow_critic_params,
         expected,
     )
+
+
+def test_imag_starts_subsamples_the_posterior_states() -> None:
+    """``imag_starts=n`` imagines from n of the B*T posterior states (0, the default: all)."""
+    seen: list[int] = []
+    for n_starts, expected in ((0, B * T), (8, 8)):
+        cfg = tiny_config("s3m").override(imag_starts=n_starts)
+        agent = Agent(cfg, spaces.Box(-1.0, 1.0, (OBS,), np.float32), spaces.Discrete(N_ACT))
+        imagine = agent.imagine
+
+        def recording(wm_params, actor_params, start, key, imagine=imagine):
+            seen.append(start["deter"].shape[0])
+            return imagine(wm_params, actor_params, start, key)
+
+        agent.imagine = recording
+        state = agent.init(jax.random.key(0))
+        state, metrics = agent.train_step(state, make_batch(agent, 0), jax.random.key(1))
+        assert all(np.isfinite(v).all() for v in jax.device_get(metrics).values())
+        assert seen[-1] == expected
+    with pytest.raises(ValueError, match="imag_starts"):
+        tiny_config("s3m").override(imag_starts=-1)

@@ -149,10 +149,20 @@ def _r2i(env_id, **kw):
     )
 
 
-def test_r2i_learns_on_shimmy_id_with_dict_obs():
+def test_r2i_routes_shimmy_ids_through_dreamer_preprocessing():
+    from r2i_agent.wrappers.dmc import preprocessed_id
+
+    assert preprocessed_id("dm_control/cartpole-swingup-v0") == "r2i/dmc-cartpole-swingup-v0"
+    assert preprocessed_id("dm_control/humanoid-run-v0") == "dm_control/humanoid-run-v0"
+    model = _r2i("dm_control/cartpole-swingup-v0")
+    assert model.observation_space == spaces.Box(-np.inf, np.inf, (5,), np.float32)
+    assert model.get_env().get_attr("spec")[0].id == "r2i/dmc-cartpole-swingup-v0"
+
+
+def test_r2i_learns_on_shimmy_env_with_dict_obs():
     from r2i_agent.algorithm import MultiInputPolicy
 
-    model = _r2i("dm_control/cartpole-swingup-v0")
+    model = _r2i(gym.make("dm_control/cartpole-swingup-v0"))  # an env instance is used as is
     assert model.policy_class is MultiInputPolicy
     model.learn(160)
     assert model.num_timesteps >= 160
@@ -164,12 +174,16 @@ def test_r2i_learns_on_shimmy_id_with_dict_obs():
 @pytest.mark.slow
 @pytest.mark.learning
 def test_r2i_cartpole_swingup_beats_random():
-    """Random actions return about 13 (env_specs §4). Budget: 50k agent steps (100k env steps)."""
+    """Random actions return about 13 (env_specs §4). Budget: 7.5k agent steps (15k env steps).
+
+    Measured (benchmarks/README.md, DMC): 75.6 after 2.5k and 155.4 after 5k agent steps,
+    about 27 minutes per 5k on this shared 2-core CPU.
+    """
     from stable_baselines3.common.evaluation import evaluate_policy
 
     from r2i_agent import R2I
 
-    model = R2I("r2i/dmc-cartpole-swingup-v0", preset="cpu", train_ratio=512, seed=0)
-    model.learn(50_000)
-    mean, _ = evaluate_policy(model, model.get_env(), n_eval_episodes=5)
+    model = R2I("dm_control/cartpole-swingup-v0", preset="cpu", train_ratio=128, seed=0)
+    model.learn(7_500)
+    mean, _ = evaluate_policy(model, model.get_env(), n_eval_episodes=3)
     assert mean > 100, mean

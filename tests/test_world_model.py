@@ -537,3 +537,31 @@ def test_head_features_full_feeds_the_ssm_states_to_the_heads() -> None:
 
     assert reward_head_width("output") == S * K + D
     assert reward_head_width("full") == S * K + D + 2 * L * P
+
+
+def test_symlog_mse_reward_head_matches_numpy() -> None:
+    """``reward_head="symlog_mse"``: one output o, loss (o - symlog r)^2, prediction symexp(o);
+    the default twohot head has ``reward_bins`` outputs."""
+    from r2i_agent.world_model import reward_loss, reward_mean
+
+    rng = np.random.default_rng(3)
+    out = rng.normal(0.0, 2.0, (5, 7, 1)).astype(np.float32)
+    reward = rng.normal(0.0, 5.0, (5, 7)).astype(np.float32)
+    cfg = dataclasses.replace(wm_config("s3m"), reward_head="symlog_mse")
+    o, r = out[..., 0].astype(np.float64), reward.astype(np.float64)
+    symlog = np.sign(r) * np.log1p(np.abs(r))
+    np.testing.assert_allclose(reward_loss(cfg, out, reward), (o - symlog) ** 2, rtol=1e-5)
+    np.testing.assert_allclose(
+        reward_mean(cfg, out), np.sign(o) * np.expm1(np.abs(o)), rtol=1e-5, atol=1e-6
+    )
+    dummy = {"obs": np.zeros((1, 2, OBS), np.float32)}
+    act, first = jnp.zeros((1, 2), jnp.int32), jnp.ones((1, 2), bool)
+    space, actions = spaces.Box(-1.0, 1.0, (OBS,), np.float32), spaces.Discrete(N_ACT)
+    for config, width in ((cfg, 1), (wm_config("s3m"), wm_config("s3m").reward_bins)):
+        wm = WorldModel(config, obs_spec(space), action_spec(actions))
+        params = jax.eval_shape(
+            lambda k, wm=wm: wm.init(k, dummy, act, first, k, method=WorldModel.init_all),
+            jax.random.key(0),
+        )
+        head = params["params"]["reward_head"]
+        assert jax.tree.leaves(head[sorted(head)[-1]])[0].shape[-1] == width

@@ -23,6 +23,7 @@ before shimmy is imported, so shimmy re-registers its ids without "Overriding" w
 
 from __future__ import annotations
 
+import re
 from typing import Any
 
 import gymnasium as gym
@@ -49,6 +50,15 @@ _PLACEHOLDER = "r2i_dmc_placeholder"
 def dmc_id(domain: str, task: str, pixels: bool = False) -> str:
     """``r2i/dmc-<domain>-<task>[-pixels]-v0``."""
     return f"{NAMESPACE}/dmc-{domain}-{task}{'-pixels' if pixels else ''}-v0"
+
+
+def preprocessed_id(env_id: str) -> str:
+    """``"dm_control/cartpole-swingup-v0"`` -> ``"r2i/dmc-cartpole-swingup-v0"`` (DreamerV3's
+    action repeat 2, flat float32 obs) for the tasks above; any other id is returned as is."""
+    match = re.fullmatch(r"dm_control/([a-z_]+)-([a-z_]+)-v\d+", env_id)
+    if match is None or (match.group(1), match.group(2)) not in DMC_TASKS:
+        return env_id
+    return dmc_id(match.group(1), match.group(2))
 
 
 def dmc_ids() -> list[str]:

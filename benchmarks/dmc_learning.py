@@ -1,0 +1,67 @@
+"""R2I learning curve on DMC cartpole-swingup (proprioceptive, action repeat 2) on this CPU.
+
+Trains ``R2I(env_id, preset="cpu", train_ratio=128, seed=0)`` in chunks of ``--chunk``
+agent steps and, after each chunk, evaluates 3 deterministic episodes with SB3's
+``evaluate_policy`` on the training VecEnv. A random policy returns about 13 (env_specs §4).
+
+    python benchmarks/dmc_learning.py [--chunks 3] [--chunk 2500] [--out benchmarks/results]
+
+writes ``dmc_learning.json`` and ``dmc_learning.png``. 3 x 2500 steps took 47 minutes on the
+shared 2-core CPU (load average 6-8).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import time
+from pathlib import Path
+from typing import Any
+
+os.environ.setdefault("MUJOCO_GL", "osmesa")
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--env", default="dm_control/cartpole-swingup-v0")
+    parser.add_argument("--chunks", type=int, default=3)
+    parser.add_argument("--chunk", type=int, default=2500)
+    parser.add_argument("--out", default="benchmarks/results")
+    args = parser.parse_args(argv)
+    from stable_baselines3.common.evaluation import evaluate_policy
+
+    from r2i_agent import R2I
+
+    start = time.time()
+    model = R2I(args.env, preset="cpu", train_ratio=128, seed=0)
+    curve = []
+    for _ in range(args.chunks):
+        model.learn(args.chunk, reset_num_timesteps=False)
+        mean, std = evaluate_policy(model, model.get_env(), n_eval_episodes=3)
+        point = {"agent_steps": model.num_timesteps, "return": float(mean),
+                 "return_std": float(std), "wall_s": time.time() - start}  # fmt: skip
+        curve.append(point)
+        print(json.dumps(point), flush=True)
+    report = {"command": "python benchmarks/dmc_learning.py", "env": args.env, "curve": curve}
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "dmc_learning.json").write_text(json.dumps(report, indent=2))
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(5, 3.5))
+    ax.plot([p["agent_steps"] for p in curve], [p["return"] for p in curve], "o-", label="R2I")
+    ax.axhline(13, color="grey", ls="--", lw=0.8, label="random")
+    ax.set(xlabel="agent steps (x2 env steps)", ylabel="return", title=args.env)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(out / "dmc_learning.png", dpi=120)
+    plt.close(fig)
+    return report
+
+
+if __name__ == "__main__":
+    main()
