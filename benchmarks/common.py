@@ -13,10 +13,14 @@ Agent runs (used by ``memory.py`` and ``popgym.py``):
   (deterministic, ``n_episodes`` episodes, on a fresh env with a fixed seed, so every agent and
   every evaluation point sees the same episodes).
 * :func:`run_grid` does that for every (task, agent, seed) and saves the JSON after each run.
+* :func:`run_benchmark` is a whole run of such a script: its JSON header, the grid, the plot.
+
+Figures: :func:`pyplot` (matplotlib with the Agg backend) and :func:`save_figure`.
 """
 
 from __future__ import annotations
 
+import argparse
 import json
 import os
 import pathlib
@@ -358,3 +362,133 @@ def mean_sd(values: Sequence[float]) -> str:
     if len(values) == 1:
         return f"{values[0]:.2f}"
     return f"{np.mean(values):.2f} ± {np.std(values):.2f}"
+
+
+def run_benchmark(
+    name: str,
+    mode: str,
+    plan: dict[str, Any],
+    out: str | os.PathLike[str],
+    agents: Callable[[dict[str, Any], dict[str, Any]], list[AgentSpec]],
+    finish: Callable[[dict[str, Any]], dict[str, Any]],
+    plot: Callable[[dict[str, Any], pathlib.Path], None],
+    steps: int | None = None,
+    seeds: int | None = None,
+    r2i_train_ratio: float | None = None,
+    command: str | None = None,
+    extra: dict[str, Any] | None = None,
+    eval_at_start: bool = False,
+) -> dict[str, Any]:
+    """Run the agent benchmark ``name`` in ``mode``; write ``<out>/<name>.json`` and ``.png``.
+
+    :param plan: the mode's ``tasks``, ``seeds``, ``steps``, ``eval_every``, ``r2i`` and
+        ``ppo`` kwargs and ``episodes`` (a number, or a dict keyed by the task family, the
+        task name before its last ``-``).
+    :param agents: the agent specs from the R2I and RecurrentPPO kwargs.
+    :param finish: adds the script's own fields to each record.
+    :param extra: more header fields (before ``records``), such as a success rule.
+    :param eval_at_start: evaluate before training too (an evaluation point at 0 steps).
+    :return: the result written to the JSON.
+    """
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    t0 = time.perf_counter()
+    torch_threads = limit_torch_threads(1)
+    budget = int(steps or plan["steps"])
+    r2i = dict(plan["r2i"])
+    if r2i_train_ratio is not None:
+        r2i["train_ratio"] = float(r2i_train_ratio)
+    specs = agents(r2i, plan["ppo"])
+    seed_list = list(range(seeds or plan["seeds"]))
+    points = checkpoints(budget, plan["eval_every"])
+    result: dict[str, Any] = {
+        "benchmark": name,
+        "command": command or f"{name}.run({mode!r})",
+        "mode": mode,
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "machine": machine_info(),
+        "code": code_version(),
+        "torch_threads": torch_threads,
+        "budget": {
+            "env_steps": budget,
+            "eval_every": plan["eval_every"],
+            "eval_points": [0, *points] if eval_at_start else points,
+            "eval_episodes": plan["episodes"],
+            "eval": "stable_baselines3 evaluate_policy, deterministic=True, fresh env seeded "
+            f"{EVAL_SEED_OFFSET} + seed",
+            "seeds": seed_list,
+            "tasks": [t for t, _ in plan["tasks"]],
+        },
+        "agents": [s.to_dict() for s in specs],
+        **(extra or {}),
+        "records": [],
+    }
+
+    def save(records: list[dict[str, Any]]) -> None:
+        result["records"] = records
+        result["wall_s"] = time.perf_counter() - t0
+        write_json(out / f"{name}.json", result)
+
+    def episodes(task: str) -> int:
+        per_task = plan["episodes"]
+        return per_task[task.rsplit("-", 1)[0]] if isinstance(per_task, dict) else per_task
+
+    records = run_grid(plan["tasks"], specs, seed_list, budget, plan["eval_every"],
+                       episodes=episodes, finish=finish, save=save,
+                       eval_at_start=eval_at_start)  # fmt: skip
+    result["load_average_end"] = load_average()
+    save(records)
+    plot(result, out / f"{name}.png")
+    return result
+
+
+def add_run_arguments(parser: argparse.ArgumentParser, train_ratio_default: str) -> None:
+    """Add ``--out``, ``--steps``, ``--seeds`` and ``--r2i-train-ratio`` (agent benchmarks)."""
+    parser.add_argument("--out", default=str(pathlib.Path(__file__).parent / "results"))
+    parser.add_argument("--steps", type=int, default=None, help="env-step budget per run")
+    parser.add_argument("--seeds", type=int, default=None, help="seeds 0 .. K-1")
+    help = f"R2I replayed steps per env step ({train_ratio_default})"
+    parser.add_argument("--r2i-train-ratio", type=float, default=None, help=help)
+
+
+def run_main(
+    name: str,
+    parser: argparse.ArgumentParser,
+    argv: Sequence[str] | None,
+    mode: Callable[[argparse.Namespace], str],
+    run: Callable[..., dict[str, Any]],
+    markdown: Callable[[dict[str, Any]], str],
+) -> dict[str, Any]:
+    """Parse ``argv``, call ``run`` in the mode ``mode(args)`` picks, print its report.
+
+    ``parser`` has the options of :func:`add_run_arguments`; ``run`` takes ``(mode, out, steps,
+    seeds, r2i_train_ratio, command)``. Returns the result.
+    """
+    args = parser.parse_args(argv)
+    command = command_line(f"{name}.py", argv)
+    result = run(mode(args), args.out, args.steps, args.seeds, args.r2i_train_ratio, command)
+    print_report(result, markdown(result), args.out, name)
+    return result
+
+
+def print_report(result: dict[str, Any], table: str, out: str, name: str) -> None:
+    """Print a run's markdown ``table``, its wall time and the files it wrote."""
+    print(table)
+    print(f"\nwall {result['wall_s']:.0f} s; wrote {out}/{name}.json and {name}.png")
+
+
+def pyplot() -> Any:
+    """``matplotlib.pyplot`` with the non-interactive Agg backend selected."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def save_figure(fig: Any, path: str | os.PathLike[str], dpi: int = 100) -> None:
+    """Lay ``fig`` out tightly, save it to ``path`` at ``dpi`` and close it."""
+    fig.tight_layout()
+    fig.savefig(path, dpi=dpi)
+    pyplot().close(fig)

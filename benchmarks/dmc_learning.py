@@ -15,11 +15,15 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
 from pathlib import Path
 from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "osmesa")
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+
+import common  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -47,19 +51,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     (out / "dmc_learning.json").write_text(json.dumps(report, indent=2))
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = common.pyplot()
     fig, ax = plt.subplots(figsize=(5, 3.5))
     ax.plot([p["agent_steps"] for p in curve], [p["return"] for p in curve], "o-", label="R2I")
     ax.axhline(13, color="grey", ls="--", lw=0.8, label="random")
     ax.set(xlabel="agent steps (x2 env steps)", ylabel="return", title=args.env)
     ax.legend()
-    fig.tight_layout()
-    fig.savefig(out / "dmc_learning.png", dpi=120)
-    plt.close(fig)
+    common.save_figure(fig, out / "dmc_learning.png", dpi=120)
     return report
 
 

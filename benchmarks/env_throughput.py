@@ -33,7 +33,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
-from common import machine_info  # noqa: E402
+from common import machine_info, pyplot, save_figure  # noqa: E402
 
 ENV_ID = "r2i/MemoryMaze-9x9-v0"
 
@@ -165,11 +165,7 @@ def run(mode: str, out: str | os.PathLike[str], seed: int = 0) -> dict[str, Any]
 
 
 def plot(result: dict[str, Any], path: pathlib.Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     recs = result["throughput"]
     n = [r["n_envs"] for r in recs]
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
@@ -189,9 +185,7 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     m = result["machine"]
     fig.suptitle(f"env_throughput.py --{result['mode']}: {m['cpu_model']} ({m['cpu_count']} cores, "
                  f"shared), MUJOCO_GL={m['mujoco_gl']}", fontsize=9)  # fmt: skip
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def markdown(result: dict[str, Any]) -> str:

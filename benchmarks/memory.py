@@ -28,7 +28,6 @@ import argparse
 import os
 import pathlib
 import sys
-import time
 from typing import Any
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
@@ -124,57 +123,15 @@ def run(
     command: str | None = None,
 ) -> dict[str, Any]:
     """Run ``mode`` ("quick", "full" or "tiny"), write memory.json + memory.png, return it."""
-    plan = MODES[mode]
-    out = pathlib.Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    torch_threads = common.limit_torch_threads(1)
-    budget = int(steps or plan["steps"])
-    r2i = dict(plan["r2i"])
-    if r2i_train_ratio is not None:
-        r2i["train_ratio"] = float(r2i_train_ratio)
-    specs = agents(r2i, plan["ppo"])
-    seed_list = list(range(seeds or plan["seeds"]))
-    result: dict[str, Any] = {
-        "benchmark": "memory",
-        "command": command or f"memory.run({mode!r})",
-        "mode": mode,
-        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        "machine": common.machine_info(),
-        "code": common.code_version(),
-        "torch_threads": torch_threads,
-        "budget": {
-            "env_steps": budget,
-            "eval_every": plan["eval_every"],
-            "eval_points": common.checkpoints(budget, plan["eval_every"]),
-            "eval_episodes": plan["episodes"],
-            "eval": "stable_baselines3 evaluate_policy, deterministic=True, fresh env seeded "
-            f"{common.EVAL_SEED_OFFSET} + seed",
-            "seeds": seed_list,
-            "tasks": [t for t, _ in plan["tasks"]],
-        },
-        "agents": [s.to_dict() for s in specs],
-        "success_rule": {
-            "MemoryLength": f"final mean evaluation return >= {MEMORY_THRESHOLD}",
-            "DiscountingChain": f">= {BONUS_FRACTION:.0%} of final evaluation episodes return "
-            f"{BONUS_REWARD} (the bonus chain) rather than 1.0",
-        },
-        "records": [],
+    success_rule = {
+        "MemoryLength": f"final mean evaluation return >= {MEMORY_THRESHOLD}",
+        "DiscountingChain": f">= {BONUS_FRACTION:.0%} of final evaluation episodes return "
+        f"{BONUS_REWARD} (the bonus chain) rather than 1.0",
     }
-
-    def save(records: list[dict[str, Any]]) -> None:
-        result["records"] = records
-        result["wall_s"] = time.perf_counter() - t0
-        common.write_json(out / "memory.json", result)
-
-    records = common.run_grid(
-        plan["tasks"], specs, seed_list, budget, plan["eval_every"],
-        episodes=lambda task: plan["episodes"][family(task)], finish=finish, save=save,
+    return common.run_benchmark(
+        "memory", mode, MODES[mode], out, agents, finish, plot, steps, seeds, r2i_train_ratio,
+        command, extra={"success_rule": success_rule},
     )  # fmt: skip
-    result["load_average_end"] = common.load_average()
-    save(records)
-    plot(result, out / "memory.png")
-    return result
 
 
 def summary(result: dict[str, Any]) -> list[dict[str, Any]]:
@@ -192,11 +149,7 @@ def summary(result: dict[str, Any]) -> list[dict[str, Any]]:
 
 def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     """Success rate over seeds against memory length / delay, one line per agent."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = common.pyplot()
     rows = summary(result)
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     panels = (("MemoryLength", "memory length L"), ("DiscountingChain", "delay of the 1.1 chain"))
@@ -226,9 +179,7 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     fig.suptitle(f"memory.py --{result['mode']}: {b['env_steps']} env steps, "
                  f"{len(b['seeds'])} seed(s); {m['cpu_model']} ({m['cpu_count']} cores, shared)",
                  fontsize=9)  # fmt: skip
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    common.save_figure(fig, path)
 
 
 def markdown(result: dict[str, Any]) -> str:
@@ -247,22 +198,18 @@ def markdown(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def mode_of(args: argparse.Namespace) -> str:
+    """The mode the flags pick: tiny, quick or (no flag) full."""
+    return "tiny" if args.tiny else "quick" if args.quick else "full"
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="MemoryLength-10 and "
                         "DiscountingChain-10, 1 seed, 2048 steps: at most 5 minutes")  # fmt: skip
     parser.add_argument("--tiny", action="store_true", help="test-sized run (1 task)")
-    parser.add_argument("--out", default=str(pathlib.Path(__file__).parent / "results"))
-    parser.add_argument("--steps", type=int, default=None, help="env-step budget per run")
-    parser.add_argument("--seeds", type=int, default=None, help="seeds 0 .. K-1")
-    parser.add_argument("--r2i-train-ratio", type=float, default=None,
-                        help="R2I replayed steps per env step (default 8)")  # fmt: skip
-    args = parser.parse_args(argv)
-    mode = "tiny" if args.tiny else "quick" if args.quick else "full"
-    command = common.command_line("memory.py", argv)
-    result = run(mode, args.out, args.steps, args.seeds, args.r2i_train_ratio, command)
-    print(markdown(result))
-    print(f"\nwall {result['wall_s']:.0f} s; wrote {args.out}/memory.json and memory.png")
+    common.add_run_arguments(parser, "default 8")
+    common.run_main("memory", parser, argv, mode_of, run, markdown)
 
 
 if __name__ == "__main__":

@@ -36,6 +36,9 @@ from r2i_agent.config import get_preset
 from r2i_agent.train import Learner
 from r2i_agent.world_model import WorldModel, features, world_model_loss
 
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import common  # noqa: E402
+
 BASE = {"batch_size": 8, "batch_length": 32, "model_lr": 1e-3, "head_layers": 2}
 
 
@@ -138,11 +141,7 @@ def plan(quick: bool) -> tuple[list[tuple[str, int, dict]], int, int]:
 
 
 def plot(results: list[dict], path: Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = common.pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     for r in results:
         extra = {k: v for k, v in r["overrides"].items() if k not in BASE}
@@ -156,9 +155,7 @@ def plot(results: list[dict], path: Path) -> None:
     ax.axhline(0.5, color="grey", lw=0.8, ls="--")
     ax.set(xlabel="world-model updates", ylabel="terminal reward-sign accuracy", ylim=(0.3, 1.02))
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+    common.save_figure(fig, path, dpi=120)
 
 
 def main(argv: list[str] | None = None) -> dict:

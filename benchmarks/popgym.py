@@ -28,7 +28,6 @@ import math
 import os
 import pathlib
 import sys
-import time
 from typing import Any
 
 if "--full" not in sys.argv:  # the GPU mode leaves JAX its default backend
@@ -91,52 +90,10 @@ def run(
     command: str | None = None,
 ) -> dict[str, Any]:
     """Run ``mode`` ("default", "quick", "full" or "tiny"), write popgym.json + .png."""
-    plan = MODES[mode]
-    out = pathlib.Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    t0 = time.perf_counter()
-    torch_threads = common.limit_torch_threads(1)
-    budget = int(steps or plan["steps"])
-    r2i = dict(plan["r2i"])
-    if r2i_train_ratio is not None:
-        r2i["train_ratio"] = float(r2i_train_ratio)
-    specs = agents(r2i, plan["ppo"])
-    seed_list = list(range(seeds or plan["seeds"]))
-    result: dict[str, Any] = {
-        "benchmark": "popgym",
-        "command": command or f"popgym.run({mode!r})",
-        "mode": mode,
-        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        "machine": common.machine_info(),
-        "code": common.code_version(),
-        "torch_threads": torch_threads,
-        "budget": {
-            "env_steps": budget,
-            "eval_every": plan["eval_every"],
-            "eval_points": [0, *common.checkpoints(budget, plan["eval_every"])],
-            "eval_episodes": plan["episodes"],
-            "eval": "stable_baselines3 evaluate_policy, deterministic=True, fresh env seeded "
-            f"{common.EVAL_SEED_OFFSET} + seed",
-            "seeds": seed_list,
-            "tasks": [t for t, _ in plan["tasks"]],
-        },
-        "agents": [s.to_dict() for s in specs],
-        "records": [],
-    }
-
-    def save(records: list[dict[str, Any]]) -> None:
-        result["records"] = records
-        result["wall_s"] = time.perf_counter() - t0
-        common.write_json(out / "popgym.json", result)
-
-    records = common.run_grid(
-        plan["tasks"], specs, seed_list, budget, plan["eval_every"],
-        episodes=lambda task: plan["episodes"], finish=finish, save=save, eval_at_start=True,
+    return common.run_benchmark(
+        "popgym", mode, MODES[mode], out, agents, finish, plot, steps, seeds, r2i_train_ratio,
+        command, eval_at_start=True,
     )  # fmt: skip
-    result["load_average_end"] = common.load_average()
-    save(records)
-    plot(result, out / "popgym.png")
-    return result
 
 
 def curves(result: dict[str, Any], agent: str, task: str) -> tuple[np.ndarray, np.ndarray]:
@@ -152,11 +109,7 @@ def curves(result: dict[str, Any], agent: str, task: str) -> tuple[np.ndarray, n
 
 def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     """One panel per task: evaluation return against env steps, mean over seeds and range."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = common.pyplot()
     tasks = result["budget"]["tasks"]
     ncols = min(3, len(tasks))
     nrows = math.ceil(len(tasks) / ncols)
@@ -181,9 +134,7 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     fig.suptitle(f"popgym.py ({result['mode']}): {len(b['seeds'])} seed(s), mean and range; "
                  f"{m['cpu_model']} ({m['cpu_count']} cores), jax {m['backend']}",
                  fontsize=9)  # fmt: skip
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    common.save_figure(fig, path)
 
 
 def markdown(result: dict[str, Any]) -> str:
@@ -211,23 +162,19 @@ def markdown(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def mode_of(args: argparse.Namespace) -> str:
+    """The mode the flags pick: quick, full, tiny or (no flag) default."""
+    return next((m for m in ("quick", "full", "tiny") if getattr(args, m)), "default")
+
+
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     size = parser.add_mutually_exclusive_group()
     size.add_argument("--quick", action="store_true", help="Easy, 1 seed, 2048 steps (<= 5 min)")
     size.add_argument("--full", action="store_true", help="all levels, paper preset (GPU)")
     size.add_argument("--tiny", action="store_true", help="test-sized run (1 task)")
-    parser.add_argument("--out", default=str(pathlib.Path(__file__).parent / "results"))
-    parser.add_argument("--steps", type=int, default=None, help="env-step budget per run")
-    parser.add_argument("--seeds", type=int, default=None, help="seeds 0 .. K-1")
-    parser.add_argument("--r2i-train-ratio", type=float, default=None,
-                        help="R2I replayed steps per env step (CPU default 8)")  # fmt: skip
-    args = parser.parse_args(argv)
-    mode = next((m for m in ("quick", "full", "tiny") if getattr(args, m)), "default")
-    command = common.command_line("popgym.py", argv)
-    result = run(mode, args.out, args.steps, args.seeds, args.r2i_train_ratio, command)
-    print(markdown(result))
-    print(f"\nwall {result['wall_s']:.0f} s; wrote {args.out}/popgym.json and popgym.png")
+    common.add_run_arguments(parser, "CPU default 8")
+    common.run_main("popgym", parser, argv, mode_of, run, markdown)
 
 
 if __name__ == "__main__":

@@ -42,7 +42,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import optax  # noqa: E402
-from common import machine_info  # noqa: E402
+from common import machine_info, print_report, pyplot, save_figure  # noqa: E402
 from jax.extend import core as jcore  # noqa: E402
 
 import r2i_agent  # noqa: E402,F401  (registers the r2i/ envs)
@@ -409,11 +409,7 @@ def ratios(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def plot(result: dict[str, Any], path: pathlib.Path) -> None:
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = pyplot()
     recs = result["records"]
     labels = sorted({(r["setting"], r["batch_size"], r["batch_length"]) for r in recs},
                     key=lambda k: (k[0], k[2]))  # fmt: skip
@@ -442,9 +438,7 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     m = result["machine"]
     fig.suptitle(f"speed.py --{result['mode']}: {m['cpu_model']} ({m['cpu_count']} cores), "
                  f"jax {m['jax']} {m['backend']}", fontsize=10)  # fmt: skip
-    fig.tight_layout()
-    fig.savefig(path, dpi=100)
-    plt.close(fig)
+    save_figure(fig, path)
 
 
 def markdown(result: dict[str, Any]) -> str:
@@ -494,8 +488,7 @@ def main(argv: list[str] | None = None) -> None:
     parser.add_argument("--repeats", type=int, default=None)
     args = parser.parse_args(argv)
     result = run("quick" if args.quick else "gpu" if args.gpu else "full", args.out, args.repeats)
-    print(markdown(result))
-    print(f"\nwall {result['wall_s']:.0f} s; wrote {args.out}/speed.json and speed.png")
+    print_report(result, markdown(result), args.out, "speed")
 
 
 if __name__ == "__main__":

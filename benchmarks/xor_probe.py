@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -30,6 +31,9 @@ import optax
 
 from r2i_agent import distributions as dists
 from r2i_agent.ssm import SSMStack
+
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+import common  # noqa: E402
 
 NOISE_LATENTS, NOISE_CLASSES = 16, 16
 BINS = 255
@@ -131,11 +135,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         "results": results,
     }
     (out / "xor_probe.json").write_text(json.dumps(report, indent=2))
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
+    plt = common.pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     for r in results:
         xs = [c["step"] for c in r["curve"]]
@@ -145,9 +145,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ax.set(xlabel="updates", ylabel="last-step sign accuracy", ylim=(0.3, 1.02))
     ax.set_title("S3M supervised XOR-memory probe (L = 10)")
     ax.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(out / "xor_probe.png", dpi=120)
-    plt.close(fig)
+    common.save_figure(fig, out / "xor_probe.png", dpi=120)
     return report
 
 
