@@ -176,8 +176,8 @@ def test_r2i_learns_on_shimmy_env_with_dict_obs():
 def test_r2i_cartpole_swingup_beats_random():
     """Random actions return about 13 (env_specs §4). Budget: 7.5k agent steps (15k env steps).
 
-    Measured (benchmarks/README.md, DMC): 75.6 after 2.5k and 155.4 after 5k agent steps,
-    about 27 minutes per 5k on this shared 2-core CPU.
+    Measured (benchmarks/README.md, DMC): 75.6 after 2.5k and 155.4 after 5k agent steps;
+    this test took 22 minutes on the shared 2-core CPU.
     """
     from stable_baselines3.common.evaluation import evaluate_policy
 
