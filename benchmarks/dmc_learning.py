@@ -47,10 +47,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                  "return_std": float(std), "wall_s": time.time() - start}  # fmt: skip
         curve.append(point)
         print(json.dumps(point), flush=True)
-    report = {"command": "python benchmarks/dmc_learning.py", "env": args.env, "curve": curve}
+    report = {"command": "python benchmarks/dmc_learning.py", "env": args.env,
+              "machine": common.machine_info(), "curve": curve}  # fmt: skip
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    (out / "dmc_learning.json").write_text(json.dumps(report, indent=2))
+    common.write_json(out / "dmc_learning.json", report)
     plt = common.pyplot()
     fig, ax = plt.subplots(figsize=(5, 3.5))
     ax.plot([p["agent_steps"] for p in curve], [p["return"] for p in curve], "o-", label="R2I")

@@ -17,7 +17,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import platform
 import sys
 import time
 from pathlib import Path
@@ -178,16 +177,16 @@ def main(argv: list[str] | None = None) -> dict:
         variants = [(task, int(length), json.loads(overrides))]
     steps = args.steps or steps
     results = [run_variant(t, m, o, steps, every) for t, m, o in variants]
-    name = "memory_diagnosis" if not args.variant else f"memory_diagnosis_{task}{length}"
+    name = "memory_diagnosis"
+    if args.variant:
+        slugs = [f"{k}-{v}" for k, v in variants[0][2].items()]
+        name = "_".join([f"{name}_{task}{length}", *slugs])
     report = {
         "command": " ".join(["python benchmarks/memory_diagnosis.py", *(argv or sys.argv[1:])]),
-        "machine": {"processor": platform.processor(), "jax": jax.__version__},
+        "machine": common.machine_info(),
         "results": results,
     }
-    if args.variant:
-        slug = "_".join(f"{k}-{v}" for k, v in variants[0][2].items())
-        name += f"_{slug}" if slug else ""
-    (out / f"{name}.json").write_text(json.dumps(report, indent=2))
+    common.write_json(out / f"{name}.json", report)
     plot(results, out / f"{name}.png")
     return report
 

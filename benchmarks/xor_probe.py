@@ -17,7 +17,6 @@ writes ``xor_probe.json`` and ``xor_probe.png``.
 from __future__ import annotations
 
 import argparse
-import json
 import sys
 import time
 from pathlib import Path
@@ -131,10 +130,10 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     results = [run_probe(loss, batch, lr, steps, 250) for loss, batch, lr in grid]
     report = {
         "command": "python benchmarks/xor_probe.py" + (" --quick" if args.quick else ""),
-        "jax": jax.__version__,
+        "machine": common.machine_info(),
         "results": results,
     }
-    (out / "xor_probe.json").write_text(json.dumps(report, indent=2))
+    common.write_json(out / "xor_probe.json", report)
     plt = common.pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     for r in results:
