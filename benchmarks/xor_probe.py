@@ -1,13 +1,16 @@
-"""Supervised probe: how many samples does the S3M stack need for MemoryLength's XOR reward?
+"""Supervised probe: what does the S3M stack need to learn MemoryLength's XOR reward?
 
 MemoryLength-L pays r = c * a_{T-1} at its last step (c = the cue seen at t = 0, 1; a = the
 last action, random here). This probe removes RL and the world model: sequences of T = L + 2
 steps with inputs [cue at t < 2, last action as one-hot, time left, 16 random one-hot
 "latent noise" categoricals], ``SSMStack`` (2 layers, P = 64, width 128) -> SiLU(Linear) ->
-a 2-layer LayerNorm-SiLU head that reads (noise, h), as the world model's reward head reads
-(z, h). The target is r at the last step and 0 elsewhere, loss averaged over all steps, with
-an MSE or a DreamerV3 twohot (255 symlog bins, zero-init output) head. It reports the sign
-accuracy at the last step on 1024 held-out sequences, against updates.
+a 2-layer LayerNorm-SiLU head. As the world model's reward head reads (z, h) or (z, h, x),
+the head reads (noise, h) (``output``) or (noise, h, x) (``full``): never the inputs' cue or
+action directly. The target is r at the last step and 0 elsewhere, loss averaged over all
+steps, with an MSE or a DreamerV3 twohot (255 symlog bins) head whose output layer starts at
+zeros (DreamerV3's reward head) or lecun-normal (flax's default). ``aux`` adds a decoder that
+reconstructs every input from (noise, h[, x]), as the world model's decoder shares its trunk.
+It reports the last-step sign accuracy on 1024 held-out sequences against updates.
 
     python benchmarks/xor_probe.py [--quick] [--out benchmarks/results]
 
@@ -20,7 +23,7 @@ import argparse
 import sys
 import time
 from pathlib import Path
-from typing import Any
+from typing import Any, NamedTuple
 
 import flax.linen as nn
 import jax
@@ -29,7 +32,7 @@ import numpy as np
 import optax
 
 from r2i_agent import distributions as dists
-from r2i_agent.ssm import SSMStack
+from r2i_agent.ssm import SSMStack, complex_to_features
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
@@ -38,20 +41,46 @@ NOISE_LATENTS, NOISE_CLASSES = 16, 16
 BINS = 255
 
 
+class Setting(NamedTuple):
+    loss: str = "mse"  # "mse" | "twohot"
+    out_init: str = "lecun"  # "lecun" | "zeros"
+    feats: str = "output"  # "output": (noise, h) | "full": (noise, h, x)
+    aux: bool = False  # add an input-reconstruction decoder on the same features
+    batch: int = 16
+    lr: float = 1e-3
+
+    @property
+    def label(self) -> str:
+        aux = ", + decoder" if self.aux else ""
+        return (
+            f"{self.loss}, {self.out_init} out, {self.feats}{aux}, batch {self.batch}, "
+            f"lr {self.lr:g}"
+        )
+
+
+def _mlp(x: jax.Array) -> jax.Array:
+    for _ in range(2):
+        x = nn.silu(nn.LayerNorm()(nn.Dense(128)(x)))
+    return x
+
+
 class Probe(nn.Module):
-    loss: str
+    setting: Setting
 
     @nn.compact
-    def __call__(self, inputs: jax.Array) -> jax.Array:
+    def __call__(self, inputs: jax.Array) -> tuple[jax.Array, jax.Array | None]:
+        """(prediction head output, reconstruction of the inputs or None)."""
+        st = self.setting
         u = nn.silu(nn.LayerNorm()(nn.Dense(128)(inputs)))
-        y, _ = SSMStack(n_layers=2, state_size=64)(u)
-        h = nn.silu(nn.Dense(128)(y))
-        feat = jnp.concatenate([inputs[..., 3:], h], -1)
-        for _ in range(2):
-            feat = nn.silu(nn.LayerNorm()(nn.Dense(128)(feat)))
-        if self.loss == "twohot":
-            return nn.Dense(BINS, kernel_init=nn.initializers.zeros)(feat)
-        return nn.Dense(1)(feat)[..., 0]
+        y, xs = SSMStack(n_layers=2, state_size=64)(u)
+        parts = [inputs[..., 5:], nn.silu(nn.Dense(128)(y))]
+        if st.feats == "full":
+            parts.append(complex_to_features(xs))
+        feat = jnp.concatenate(parts, -1)
+        init = nn.initializers.zeros if st.out_init == "zeros" else nn.initializers.lecun_normal()
+        out = nn.Dense(BINS if st.loss == "twohot" else 1, kernel_init=init)(_mlp(feat))
+        recon = nn.Dense(inputs.shape[-1])(_mlp(feat)) if st.aux else None
+        return (out if st.loss == "twohot" else out[..., 0]), recon
 
 
 def sample(rng: np.random.Generator, n: int, length: int) -> tuple[np.ndarray, np.ndarray]:
@@ -71,24 +100,26 @@ def sample(rng: np.random.Generator, n: int, length: int) -> tuple[np.ndarray, n
 
 
 def run_probe(
-    loss: str, batch: int, lr: float, steps: int, every: int, length: int = 10, seed: int = 0
+    setting: Setting, steps: int, every: int, length: int = 10, seed: int = 0
 ) -> dict[str, Any]:
-    model = Probe(loss)
+    model = Probe(setting)
     rng = np.random.default_rng(seed)
     params = model.init(jax.random.key(seed), sample(rng, 2, length)[0])
-    tx = optax.adam(lr)
+    tx = optax.adam(setting.lr)
     opt = tx.init(params)
     bins = dists.twohot_bins(BINS)
+    twohot = setting.loss == "twohot"
 
     def predict(p: Any, x: jax.Array) -> jax.Array:
-        out = model.apply(p, x)
-        return dists.twohot_mean(out, bins) if loss == "twohot" else out
+        out, _ = model.apply(p, x)
+        return dists.twohot_mean(out, bins) if twohot else out
 
     def objective(p: Any, x: jax.Array, y: jax.Array) -> jax.Array:
-        out = model.apply(p, x)
-        if loss == "twohot":
-            return dists.twohot_nll(out, y, bins).mean()
-        return ((out - y) ** 2).mean()
+        out, recon = model.apply(p, x)
+        loss = dists.twohot_nll(out, y, bins).mean() if twohot else ((out - y) ** 2).mean()
+        if recon is not None:
+            loss = loss + ((recon - x) ** 2).sum(-1).mean()
+        return loss
 
     @jax.jit
     def update(p: Any, o: Any, x: jax.Array, y: jax.Array) -> tuple[Any, Any]:
@@ -104,30 +135,41 @@ def run_probe(
             pred = np.asarray(predict_jit(params, held_x))[:, -1]
             accuracy = float(np.mean(np.sign(pred) == held_y[:, -1]))
             curve.append({"step": step, "sign_accuracy": accuracy, "seconds": time.time() - start})
-            print(f"  {loss} batch {batch} lr {lr} step {step}: {accuracy:.3f}", flush=True)
+            print(f"  {setting.label} step {step}: {accuracy:.3f}", flush=True)
         if step < steps:
-            params, opt = update(params, opt, *sample(rng, batch, length))
+            params, opt = update(params, opt, *sample(rng, setting.batch, length))
     learned = next((c["step"] for c in curve if c["sign_accuracy"] >= 0.95), None)
-    return {"loss": loss, "batch": batch, "lr": lr, "memory_length": length,
+    return {**setting._asdict(), "label": setting.label, "memory_length": length,
             "updates_to_95": learned, "curve": curve}  # fmt: skip
 
 
-def plan(quick: bool) -> tuple[list[tuple[str, int, float]], int]:
-    grid = [("mse", 64, 1e-3), ("mse", 16, 1e-3), ("mse", 16, 3e-4), ("twohot", 64, 1e-3)]
+def plan(quick: bool) -> tuple[list[Setting], int]:
+    grid = [
+        Setting(),
+        Setting(feats="full"),
+        Setting(feats="full", out_init="zeros"),
+        Setting(feats="full", aux=True),
+        Setting(loss="twohot", out_init="zeros", feats="full"),
+    ]
     if not quick:
-        grid += [("twohot", 256, 1e-3), ("mse", 64, 3e-4)]
+        grid += [
+            Setting(loss="twohot", feats="full"),
+            Setting(batch=64),
+            Setting(lr=3e-4),
+            Setting(loss="twohot", out_init="zeros", feats="full", batch=64),
+        ]
     return grid, (3000 if quick else 6000)
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    parser.add_argument("--quick", action="store_true", help="4 settings, 3000 updates each")
+    parser.add_argument("--quick", action="store_true", help="5 settings, 3000 updates each")
     parser.add_argument("--out", default="benchmarks/results")
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     grid, steps = plan(args.quick)
-    results = [run_probe(loss, batch, lr, steps, 250) for loss, batch, lr in grid]
+    results = [run_probe(setting, steps, 250) for setting in grid]
     report = {
         "command": "python benchmarks/xor_probe.py" + (" --quick" if args.quick else ""),
         "machine": common.machine_info(),
@@ -139,7 +181,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     for r in results:
         xs = [c["step"] for c in r["curve"]]
         ys = [c["sign_accuracy"] for c in r["curve"]]
-        ax.plot(xs, ys, "o-", ms=3, label=f"{r['loss']}, batch {r['batch']}, lr {r['lr']:g}")
+        ax.plot(xs, ys, "o-", ms=3, label=r["label"])
     ax.axhline(0.5, color="grey", lw=0.8, ls="--")
     ax.set(xlabel="updates", ylabel="last-step sign accuracy", ylim=(0.3, 1.02))
     ax.set_title("S3M supervised XOR-memory probe (L = 10)")

@@ -51,9 +51,17 @@ class WorldModelConfig:
     # regressed onto symlog(r)); see benchmarks/README.md for when the latter learns faster.
     reward_head: Literal["twohot", "symlog_mse"] = "twohot"
     reward_bins: int = 255
+    # Init scale of the reward head's output layer: 0 = zeros (DreamerV3, R2I). A zero output
+    # layer is a saddle for rewards that are an XOR of features (benchmarks/README.md).
+    reward_outscale: float = 0.0
+    # Init scale of the reward head's output layer: 0 = zeros (DreamerV3, R2I).
+    reward_outscale: float = 0.0
     dyn_scale: float = 0.5
     rep_scale: float = 0.1
     free_nats: float = 1.0
+    # True: KL_dyn trains the prior head p(z|h) on sg(h) only, so no KL gradient reaches the
+    # sequence model (with rep_scale=0 the S3M is shaped by the prediction terms alone).
+    prior_stop_grad: bool = False
     model_lr: float = 1e-4
     model_eps: float = 1e-8
     model_clip: float = 1000.0
@@ -298,7 +306,14 @@ def _medium_memory() -> R2IConfig:
 
 
 def _cpu() -> R2IConfig:
-    # Small enough to learn the short BSuite/POPGym memory tasks on 2 CPU cores in minutes.
+    """Small enough to learn the short BSuite/POPGym memory tasks on 2 CPU cores in minutes.
+
+    Beyond the smaller sizes it departs from the paper's world-model loss where the memory
+    tasks need it (benchmarks/README.md, "memory_diagnosis.py"): the heads read (z, h, x), the
+    reward head is a symlog-MSE regressor with a random (not zero) output init, KL_rep is off
+    and KL_dyn trains the prior head only. With DreamerV3's loss the world model does not
+    learn MemoryLength's XOR reward within thousands of updates; with these it does in ~1000.
+    """
     return R2IConfig(
         world_model=WorldModelConfig(
             units=128,
@@ -309,19 +324,25 @@ def _cpu() -> R2IConfig:
             encoder_layers=1,
             encoder_units=128,
             cnn_depth=16,
-            head_layers=1,
+            head_layers=2,
             head_units=128,
-            model_lr=3e-4,
+            head_features="full",
+            reward_head="symlog_mse",
+            reward_outscale=1.0,
+            rep_scale=0.0,
+            prior_stop_grad=True,
+            model_lr=1e-3,
         ),
         actor_critic=ActorCriticConfig(
             policy_features="hidden",
+            imag_starts=256,
             actor_layers=1,
             actor_units=128,
             actor_lr=1e-4,
             critic_lr=1e-4,
         ),
         batch_size=16,
-        batch_length=32,
+        batch_length=64,
         train_ratio=256,
         buffer_size=200_000,
         learning_starts=1024,

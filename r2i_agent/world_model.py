@@ -98,7 +98,9 @@ class WorldModel(nn.Module):
             key.name: ConvDecoder(key.image_hwc, cfg.cnn_depth) for key in self.obs_spec.image_keys
         }
         reward_out = cfg.reward_bins if cfg.reward_head == "twohot" else 1
-        self.reward_head = MLP(cfg.head_layers, cfg.head_units, out=reward_out, outscale=0.0)
+        self.reward_head = MLP(
+            cfg.head_layers, cfg.head_units, out=reward_out, outscale=cfg.reward_outscale
+        )
         self.cont_head = MLP(cfg.head_layers, cfg.head_units, out=1)
 
     # ---------------------------------------------------------------- encoder / decoder
@@ -128,6 +130,9 @@ class WorldModel(nn.Module):
 
     def img_step(self, state: State, action: jax.Array, key: jax.Array) -> State:
         return self.dynamics.img_step(state, action, key)
+
+    def prior_logits(self, deter: jax.Array) -> jax.Array:
+        return self.dynamics.prior_logits(deter)
 
     def obs_step(
         self, state: State, prev_action: jax.Array, embed: jax.Array, is_first: jax.Array, key
@@ -219,8 +224,11 @@ def world_model_loss(
     terms["rew"] = reward_loss(cfg, reward_logits, batch["reward"].astype(jnp.float32))
     cont_target = 1.0 - batch["is_terminal"].astype(jnp.float32)
     terms["con"] = optax_sigmoid_bce(cont_logit, cont_target)
-    kl_dyn = dists.categorical_kl(sg(post["logit"]), prior["logit"])
-    kl_rep = dists.categorical_kl(post["logit"], sg(prior["logit"]))
+    prior_logit = prior["logit"]
+    if cfg.prior_stop_grad:  # the dynamics KL trains the prior head only, not the S3M/GRU
+        prior_logit = wm.apply(params, sg(post["deter"]), method=WorldModel.prior_logits)
+    kl_dyn = dists.categorical_kl(sg(post["logit"]), prior_logit)
+    kl_rep = dists.categorical_kl(post["logit"], sg(prior_logit))
     terms["dyn"] = jnp.maximum(kl_dyn, cfg.free_nats)
     terms["rep"] = jnp.maximum(kl_rep, cfg.free_nats)
 
@@ -230,7 +238,7 @@ def world_model_loss(
     metrics["wm/kl_dyn"] = kl_dyn.mean()
     metrics["wm/kl_rep"] = kl_rep.mean()
     metrics["wm/post_entropy"] = dists.categorical_entropy(post["logit"]).sum(-1).mean()
-    metrics["wm/prior_entropy"] = dists.categorical_entropy(prior["logit"]).sum(-1).mean()
+    metrics["wm/prior_entropy"] = dists.categorical_entropy(prior_logit).sum(-1).mean()
     metrics["wm/reward_pred"] = reward_mean(cfg, reward_logits).mean()
     return loss, (metrics, post)
 

@@ -972,15 +972,17 @@ def test_image_observations_are_transposed_and_encoded_right() -> None:
 
 # --------------------------------------------------------------------------- learning quality
 
-# These need the tuned "cpu" preset (MemoryLength-10) or a GPU (RepeatPrevious-Easy with the
-# paper's small-memory preset); they are excluded from the default run.
+# MemoryLength-10 with the "cpu" preset runs in the default suite (issues 3 and 4: the R2I
+# face drives the core ``Learner``); RepeatPrevious-Easy with the paper's small-memory preset
+# needs hours on a CPU and is marked slow.
 
 
 @pytest.mark.learning
-@pytest.mark.slow
 def test_memory_length_10_cpu_preset_learns() -> None:
+    """R2I("MemoryLength-10", preset="cpu") reaches a mean return >= 0.9 over 100 evaluation
+    episodes after 5000 env steps (about 1000 train steps; about 5 minutes on 2 CPU cores)."""
     model = R2I("MemoryLength-10", preset="cpu", seed=0)
-    model.learn(20_000)  # the README quickstart budget
+    model.learn(5_000)  # the README quickstart budget
     mean, _ = evaluate_policy(
         model, make_vec_env("r2i/MemoryLength-10-v0", n_envs=1, seed=100), n_eval_episodes=100
     )

@@ -565,3 +565,52 @@ def test_symlog_mse_reward_head_matches_numpy() -> None:
         )
         head = params["params"]["reward_head"]
         assert jax.tree.leaves(head[sorted(head)[-1]])[0].shape[-1] == width
+
+
+def test_prior_stop_grad_keeps_the_kl_out_of_the_sequence_model(s3m: Model) -> None:
+    """``prior_stop_grad=True``: the same KL values, but KL_dyn trains only the prior head
+    (``img_out``/``img_stats``) and no KL gradient reaches the S3M; by default it does."""
+    batch = _batch(seed=8)
+    key = jax.random.key(12)
+    sharp = _scale_leaf(s3m.params, "['obs_stats']", 30.0)
+    cut = WorldModel(
+        dataclasses.replace(wm_config("s3m"), prior_stop_grad=True),
+        s3m.wm.obs_spec,
+        s3m.wm.act_spec,
+    )
+
+    def dyn_grads(wm: WorldModel) -> tuple[dict[str, jax.Array], Any]:
+        def dyn(params: Any) -> jax.Array:
+            return world_model_loss(params, wm, batch, key)[1][0]["loss/dyn"]
+
+        value, grads = jax.jit(jax.value_and_grad(dyn))(sharp)
+        return value, grads["params"]["dynamics"]
+
+    (full_value, full), (cut_value, cutg) = dyn_grads(s3m.wm), dyn_grads(cut)
+    np.testing.assert_allclose(float(full_value), float(cut_value), rtol=1e-5)
+    for prior_head in ("img_out", "img_stats"):
+        assert float(tree_norm(cutg[prior_head])) > 1e-4
+    for sequence_part in ("img_in", "stack", "out_proj"):
+        assert float(tree_norm(full[sequence_part])) > 1e-6
+        assert float(tree_norm(cutg[sequence_part])) == 0.0
+
+
+def test_reward_outscale_sets_the_reward_head_output_init() -> None:
+    """``reward_outscale=0`` (default, DreamerV3) zero-initialises the reward head's output
+    layer; a positive scale gives it a fan-avg truncated-normal init of that variance."""
+    dummy = {"obs": np.zeros((1, 2, OBS), np.float32)}
+    act, first = jnp.zeros((1, 2), jnp.int32), jnp.ones((1, 2), bool)
+    space, actions = spaces.Box(-1.0, 1.0, (OBS,), np.float32), spaces.Discrete(N_ACT)
+    kernels = {}
+    for scale in (0.0, 1.0):
+        cfg = dataclasses.replace(wm_config("s3m"), reward_head="symlog_mse", reward_outscale=scale)
+        wm = WorldModel(cfg, obs_spec(space), action_spec(actions))
+        params = jax.jit(
+            lambda k, wm=wm: wm.init(k, dummy, act, first, k, method=WorldModel.init_all)
+        )(jax.random.key(0))
+        head = params["params"]["reward_head"]
+        kernels[scale] = np.asarray(head[sorted(head)[-1]]["Dense_0"]["kernel"])
+    assert not kernels[0.0].any()
+    fan_in, fan_out = kernels[1.0].shape
+    std = kernels[1.0].std()
+    assert 0.5 * np.sqrt(2.0 / (fan_in + fan_out)) < std < 1.5 * np.sqrt(2.0 / (fan_in + fan_out))
