@@ -38,7 +38,26 @@ from r2i_agent.world_model import WorldModel, features, world_model_loss
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
 
-BASE = {"batch_size": 8, "batch_length": 32, "model_lr": 1e-3, "head_layers": 2}
+# The cpu preset's sizes with the paper's (DreamerV3's) world-model loss; the cpu preset's own
+# loss changes are the overrides of CPU_LOSS.
+BASE = {
+    "batch_size": 8,
+    "batch_length": 32,
+    "model_lr": 1e-3,
+    "head_layers": 2,
+    "head_features": "output",
+    "reward_head": "twohot",
+    "reward_outscale": 0.0,
+    "rep_scale": 0.1,
+    "prior_stop_grad": False,
+}
+CPU_LOSS = {
+    "head_features": "full",
+    "reward_head": "symlog_mse",
+    "reward_outscale": 1.0,
+    "rep_scale": 0.0,
+    "prior_stop_grad": True,
+}
 
 
 class NoXorChain(MemoryChain):
@@ -135,7 +154,13 @@ def plan(quick: bool) -> tuple[list[tuple[str, int, dict]], int, int]:
         ("xor", 10, {"head_features": "full"}),
     ]
     if not quick:
-        variants += [("xor", 10, {}), ("xor", 10, {"sequence_model": "gru"})]
+        variants += [
+            ("xor", 10, {}),
+            ("xor", 10, {"sequence_model": "gru"}),
+            ("xor", 10, CPU_LOSS),  # the cpu preset's loss: learns (benchmarks/README.md)
+            ("xor", 10, {**CPU_LOSS, "rep_scale": 0.1, "prior_stop_grad": False}),  # KL as paper
+            ("xor", 10, {**CPU_LOSS, "reward_outscale": 0.0}),  # zero-init reward output
+        ]
     return variants, (1500 if quick else 4000), (250 if quick else 500)
 
 
@@ -143,7 +168,7 @@ def plot(results: list[dict], path: Path) -> None:
     plt = common.pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     for r in results:
-        extra = {k: v for k, v in r["overrides"].items() if k not in BASE}
+        extra = {k: v for k, v in r["overrides"].items() if k not in BASE or BASE[k] != v}
         label = f"{r['task']}-{r['memory_length']} {extra or ''}".strip()
         ax.plot(
             [c["step"] for c in r["curve"]],

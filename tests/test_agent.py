@@ -27,7 +27,15 @@ S, K, D, P, H = 4, 4, 32, 16, 5
 
 
 def tiny_config(sequence_model: str, policy_features: str = "full") -> R2IConfig:
+    """The cpu preset shrunk, with the paper's world-model loss (which these tests check)."""
     return get_preset("cpu").override(
+        head_features="output",
+        reward_head="twohot",
+        reward_outscale=0.0,
+        rep_scale=0.1,
+        prior_stop_grad=False,
+        imag_starts=0,
+        head_layers=1,
         batch_size=B,
         batch_length=T,
         sequence_model=sequence_model,
@@ -50,9 +58,9 @@ class Setup(NamedTuple):
     init: Any  # jitted Agent.init
 
 
-def _setup(sequence_model: str) -> Setup:
+def _setup(sequence_model: str, **overrides: Any) -> Setup:
     agent = Agent(
-        tiny_config(sequence_model),
+        tiny_config(sequence_model).override(**overrides),
         spaces.Box(-1.0, 1.0, (OBS,), np.float32),
         spaces.Discrete(N_ACT),
     )
@@ -67,6 +75,20 @@ def s3m() -> Setup:
 @pytest.fixture(scope="module")
 def gru() -> Setup:
     return _setup("gru")
+
+
+@pytest.fixture(scope="module")
+def s3m_cpu_loss() -> Setup:
+    """The cpu preset's own world-model loss (config.py ``_cpu``)."""
+    cpu = get_preset("cpu").world_model
+    return _setup(
+        "s3m",
+        head_features=cpu.head_features,
+        reward_head=cpu.reward_head,
+        reward_outscale=cpu.reward_outscale,
+        rep_scale=cpu.rep_scale,
+        prior_stop_grad=cpu.prior_stop_grad,
+    )
 
 
 def make_batch(agent: Agent, seed: int) -> dict[str, np.ndarray]:
@@ -101,7 +123,7 @@ def train(setup: Setup, steps: int, seed: int = 0) -> tuple[TrainState, list[dic
 # ------------------------------------------------------------------------------ training
 
 
-@pytest.mark.parametrize("model_name", ["s3m", "gru"])
+@pytest.mark.parametrize("model_name", ["s3m", "gru", "s3m_cpu_loss"])
 def test_train_steps_lower_world_model_loss(model_name: str, request: pytest.FixtureRequest):
     """Issue 3 "Training": 300 train steps on a fixed batch lower the world-model loss (Eq. 4)
     and its prediction terms, every metric stays finite and no update is skipped."""
@@ -119,9 +141,10 @@ def test_train_steps_lower_world_model_loss(model_name: str, request: pytest.Fix
         assert series[-20:].mean() < 0.7 * series[:5].mean(), term
     expected = {"loss/dec/obs", "loss/rew", "loss/con", "loss/dyn", "loss/rep"}
     assert expected <= set(history[0])
+    wm_cfg = setup.agent.config.world_model
     for m in history[::50]:
         total = m["loss/dec/obs"] + m["loss/rew"] + m["loss/con"]
-        total += 0.5 * m["loss/dyn"] + 0.1 * m["loss/rep"]
+        total += wm_cfg.dyn_scale * m["loss/dyn"] + wm_cfg.rep_scale * m["loss/rep"]
         np.testing.assert_allclose(m["loss/world_model"], total, rtol=1e-5)
         assert m["loss/dyn"] >= 1.0 and m["loss/rep"] >= 1.0  # free bits
     assert int(state.updates) == steps
