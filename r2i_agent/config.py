@@ -312,7 +312,8 @@ def _cpu() -> R2IConfig:
     tasks need it (benchmarks/README.md, "memory_diagnosis.py"): the heads read (z, h, x), the
     reward head is a symlog-MSE regressor with a random (not zero) output init, KL_rep is off
     and KL_dyn trains the prior head only. With DreamerV3's loss the world model does not
-    learn MemoryLength's XOR reward within thousands of updates; with these it does in ~1000.
+    learn MemoryLength-10's XOR reward in the 1500-3000 updates tried; with these it does
+    within 1500.
     """
     return R2IConfig(
         world_model=WorldModelConfig(
