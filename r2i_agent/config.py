@@ -54,8 +54,6 @@ class WorldModelConfig:
     # Init scale of the reward head's output layer: 0 = zeros (DreamerV3, R2I). A zero output
     # layer is a saddle for rewards that are an XOR of features (benchmarks/README.md).
     reward_outscale: float = 0.0
-    # Init scale of the reward head's output layer: 0 = zeros (DreamerV3, R2I).
-    reward_outscale: float = 0.0
     dyn_scale: float = 0.5
     rep_scale: float = 0.1
     free_nats: float = 1.0
