@@ -6,7 +6,9 @@ random-policy data into replay, trains only the world model, and tracks the accu
 predicted reward sign on the terminal steps of episodes that lie wholly inside the window.
 
 Tasks: ``xor`` is bsuite's memory_len (+1 iff the last action equals the remembered bit);
-``noxor`` pays +1 iff the remembered bit is +1, whatever the action (pure memory, no XOR).
+``noxor`` pays +1 iff the remembered bit is +1, whatever the action (pure memory, no XOR);
+``repeat`` is POPGym's RepeatPrevious with k = LENGTH (4, 32 or 64 for Easy, Medium, Hard),
+scored on every rewarded step (reward ±1/(N-k) for the suit seen k-1 steps earlier).
 
     python benchmarks/memory_diagnosis.py [--quick] [--out benchmarks/results]
 
@@ -74,12 +76,26 @@ def make_learner(task: str, memory_length: int, overrides: dict, seed: int) -> L
     def make() -> gym.Env:
         if task == "noxor":
             return NoXorChain(memory_length)
+        if task == "repeat":
+            return gym.make(f"r2i/RepeatPrevious-{REPEAT_LEVELS[memory_length]}-v0")
         return gym.make(f"r2i/MemoryLength-{memory_length}-v0")
 
     config = get_preset("cpu").override(**{**BASE, **overrides})
     venv = DummyVecEnv([make for _ in range(8)])
     venv.seed(seed)
     return Learner(config, venv, seed=seed)
+
+
+REPEAT_LEVELS = {4: "Easy", 32: "Medium", 64: "Hard"}  # RepeatPrevious's k per level
+
+
+def scored_steps(task: str, memory_length: int, batch: dict[str, np.ndarray]) -> np.ndarray:
+    """Steps whose reward depends only on observations inside the window."""
+    if task != "repeat":
+        return whole_episode_terminals(batch)
+    # A rewarded step has k-1 earlier steps of its episode; they lie in the window from k-1 on.
+    position = np.arange(batch["reward"].shape[1])[None, :]
+    return (batch["reward"] != 0) & (position >= memory_length - 1)
 
 
 def whole_episode_terminals(batch: dict[str, np.ndarray]) -> np.ndarray:
@@ -122,7 +138,7 @@ def run_variant(
         return wm_lib.reward_mean(cfg.world_model, logits)
 
     evaluation = learner.replay.sample(256, cfg.batch_length)
-    mask = whole_episode_terminals(evaluation)
+    mask = scored_steps(task, memory_length, evaluation)
     params, opt = learner.state.wm_params, learner.state.wm_opt
     curve, start = [], time.time()
     for step in range(steps + 1):
@@ -141,7 +157,7 @@ def run_variant(
         "task": task,
         "memory_length": memory_length,
         "overrides": {**BASE, **overrides},
-        "terminals_evaluated": int(mask.sum()),
+        "scored_steps": int(mask.sum()),
         "curve": curve,
     }
 
@@ -177,7 +193,9 @@ def plot(results: list[dict], path: Path) -> None:
             label=label,
         )
     ax.axhline(0.5, color="grey", lw=0.8, ls="--")
-    ax.set(xlabel="world-model updates", ylabel="terminal reward-sign accuracy", ylim=(0.3, 1.02))
+    ax.set(
+        xlabel="world-model updates", ylabel="reward-sign accuracy, scored steps", ylim=(0.3, 1.02)
+    )
     ax.legend(fontsize=7)
     common.save_figure(fig, path, dpi=120)
 

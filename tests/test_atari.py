@@ -101,20 +101,12 @@ def test_env_checkers():
     sb3_check_env(env, warn=False)
 
 
-def test_r2i_smoke_on_pong():
+def test_r2i_smoke_on_pong(smoke_kwargs):
     from r2i_agent import R2I
     from r2i_agent.algorithm import CnnPolicy
 
     # ale-py's own id is routed through DreamerV3's preprocessing (r2i/atari-Pong-v0).
-    model = R2I(
-        "ALE/Pong-v5",
-        preset="cpu",
-        batch_size=2,
-        batch_length=16,
-        learning_starts=64,
-        train_ratio=32,
-        seed=0,
-    )
+    model = R2I("ALE/Pong-v5", **smoke_kwargs)
     assert model.policy_class is CnnPolicy
     assert model.observation_space.shape in ((64, 64, 3), (3, 64, 64))
     model.learn(160)

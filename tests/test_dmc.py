@@ -134,35 +134,24 @@ def test_env_checkers():
     sb3_check_env(make_dmc("cartpole", "swingup"), warn=False)
 
 
-def _r2i(env_id, **kw):
-    from r2i_agent import R2I
-
-    return R2I(
-        env_id,
-        preset="cpu",
-        batch_size=2,
-        batch_length=16,
-        learning_starts=64,
-        train_ratio=32,
-        seed=0,
-        **kw,
-    )
-
-
-def test_r2i_routes_shimmy_ids_through_dreamer_preprocessing():
+def test_r2i_routes_shimmy_ids_through_dreamer_preprocessing(smoke_kwargs):
     from r2i_agent.wrappers.dmc import preprocessed_id
+
+    from r2i_agent import R2I
 
     assert preprocessed_id("dm_control/cartpole-swingup-v0") == "r2i/dmc-cartpole-swingup-v0"
     assert preprocessed_id("dm_control/humanoid-run-v0") == "dm_control/humanoid-run-v0"
-    model = _r2i("dm_control/cartpole-swingup-v0")
+    model = R2I("dm_control/cartpole-swingup-v0", **smoke_kwargs)
     assert model.observation_space == spaces.Box(-np.inf, np.inf, (5,), np.float32)
     assert model.get_env().get_attr("spec")[0].id == "r2i/dmc-cartpole-swingup-v0"
 
 
-def test_r2i_learns_on_shimmy_env_with_dict_obs():
+def test_r2i_learns_on_shimmy_env_with_dict_obs(smoke_kwargs):
+    from r2i_agent import R2I
     from r2i_agent.algorithm import MultiInputPolicy
 
-    model = _r2i(gym.make("dm_control/cartpole-swingup-v0"))  # an env instance is used as is
+    # An env instance is used as is.
+    model = R2I(gym.make("dm_control/cartpole-swingup-v0"), **smoke_kwargs)
     assert model.policy_class is MultiInputPolicy
     model.learn(160)
     assert model.num_timesteps >= 160

@@ -23,16 +23,8 @@ IMAGE_SHAPES = ((64, 64, 3), (3, 64, 64))
 
 
 @pytest.fixture(scope="module")
-def trained():
-    model = R2I(
-        "MemoryMaze-9x9",
-        preset="cpu",
-        batch_size=2,
-        batch_length=16,
-        learning_starts=96,
-        train_ratio=32,
-        seed=0,
-    )
+def trained(smoke_kwargs):
+    model = R2I("MemoryMaze-9x9", **{**smoke_kwargs, "learning_starts": 96})
     model.learn(STEPS)
     yield model
     model.env.close()
