@@ -50,6 +50,7 @@ BASE = {
     "head_features": "output",
     "reward_head": "twohot",
     "reward_outscale": 0.0,
+    "reward_norm_floor": 0.0,
     "rep_scale": 0.1,
     "prior_stop_grad": False,
 }
@@ -57,6 +58,7 @@ CPU_LOSS = {
     "head_features": "full",
     "reward_head": "symlog_mse",
     "reward_outscale": 1.0,
+    "reward_norm_floor": 0.01,
     "rep_scale": 0.0,
     "prior_stop_grad": True,
 }
@@ -120,30 +122,36 @@ def run_variant(
         learner.env_step(random=True)
     agent, cfg = learner.agent, learner.config
 
+    wm_cfg = cfg.world_model
+
     @jax.jit
-    def update(params, opt, batch, key):
+    def update(params, opt, rms, batch, key):
+        rms = wm_lib.update_reward_rms(wm_cfg, rms, batch["reward"], rms == 0)
+        scale = wm_lib.reward_scale(wm_cfg, rms)
+
         def loss(p):
-            value, (metrics, _) = world_model_loss(p, agent.wm, batch, key)
+            value, (metrics, _) = world_model_loss(p, agent.wm, batch, key, scale)
             return value, metrics
 
         (value, metrics), grads = jax.value_and_grad(loss, has_aux=True)(params)
         params, opt, _ = guarded_update(agent.wm_tx, grads, opt, params, value)
-        return params, opt, metrics
+        return params, opt, rms, metrics
 
     @jax.jit
-    def reward_mean(params, batch, key):
+    def reward_mean(params, rms, batch, key):
         _, (_, post) = world_model_loss(params, agent.wm, batch, key)
-        feat = features(post, cfg.world_model.head_features)
+        feat = features(post, wm_cfg.head_features)
         logits, _ = agent.wm.apply(params, feat, method=WorldModel.heads)
-        return wm_lib.reward_mean(cfg.world_model, logits)
+        return wm_lib.reward_mean(wm_cfg, logits, wm_lib.reward_scale(wm_cfg, rms))
 
     evaluation = learner.replay.sample(256, cfg.batch_length)
     mask = scored_steps(task, memory_length, evaluation)
     params, opt = learner.state.wm_params, learner.state.wm_opt
+    rms = jax.numpy.zeros((), jax.numpy.float32)
     curve, start = [], time.time()
     for step in range(steps + 1):
         if step % every == 0:
-            pred = np.asarray(reward_mean(params, evaluation, jax.random.key(0)))
+            pred = np.asarray(reward_mean(params, rms, evaluation, jax.random.key(0)))
             acc = float(np.mean(np.sign(pred[mask]) == np.sign(evaluation["reward"][mask])))
             curve.append({"step": step, "sign_accuracy": acc, "seconds": time.time() - start})
             print(
@@ -152,7 +160,7 @@ def run_variant(
         if step == steps:
             break
         batch = learner.replay.sample(cfg.batch_size, cfg.batch_length)
-        params, opt, _ = update(params, opt, batch, jax.random.key(step))
+        params, opt, rms, _ = update(params, opt, rms, batch, jax.random.key(step))
     return {
         "task": task,
         "memory_length": memory_length,

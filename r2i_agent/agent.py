@@ -41,6 +41,8 @@ from r2i_agent.world_model import (
     encode_action,
     features,
     reward_mean,
+    reward_scale,
+    update_reward_rms,
     world_model_loss,
 )
 
@@ -60,6 +62,7 @@ class TrainState(NamedTuple):
     critic_opt: Any
     slow_critic_params: Any
     return_norm: ReturnNorm
+    reward_rms: jax.Array  # float32, EMA of the batch RMS of symlog(r) (reward_norm_floor)
     updates: jax.Array  # int32, train steps taken
     skipped: jax.Array  # int32 (3,), non-finite updates skipped: world model, actor, critic
 
@@ -185,6 +188,7 @@ class Agent:
             critic_opt=self.critic_tx.init(critic_params),
             slow_critic_params=jax.tree.map(jnp.copy, critic_params),
             return_norm=ReturnNorm(jnp.zeros((), jnp.float32), jnp.zeros((), jnp.float32)),
+            reward_rms=jnp.zeros((), jnp.float32),
             updates=jnp.zeros((), jnp.int32),
             skipped=jnp.zeros((3,), jnp.int32),
         )
@@ -231,8 +235,13 @@ class Agent:
         self, state: TrainState, batch: dict[str, jax.Array], key: jax.Array
     ) -> tuple[TrainState, dict[str, jax.Array]]:
         wm_key, ac_key, start_key = jax.random.split(key, 3)
+        wm_cfg = self.config.world_model
+        reward_rms = update_reward_rms(
+            wm_cfg, state.reward_rms, batch["reward"], state.updates == 0
+        )
+        state = state._replace(reward_rms=reward_rms)
         (wm_loss, (metrics, post)), wm_grads = jax.value_and_grad(world_model_loss, has_aux=True)(
-            state.wm_params, self.wm, batch, wm_key
+            state.wm_params, self.wm, batch, wm_key, reward_scale(wm_cfg, reward_rms)
         )
         wm_params, wm_opt, wm_skip = guarded_update(
             self.wm_tx, wm_grads, state.wm_opt, state.wm_params, wm_loss
@@ -291,6 +300,7 @@ class Agent:
             critic_opt=critic_opt,
             slow_critic_params=slow,
             return_norm=return_norm,
+            reward_rms=reward_rms,
             updates=state.updates + 1,
             skipped=skipped,
         )
@@ -321,7 +331,8 @@ class Agent:
             features(states, self.config.world_model.head_features),
             method=WorldModel.heads,
         )
-        reward = reward_mean(self.config.world_model, reward_logits)
+        wm_cfg = self.config.world_model
+        reward = reward_mean(wm_cfg, reward_logits, reward_scale(wm_cfg, state.reward_rms))
         bins = dists.twohot_bins(self.config.world_model.reward_bins)
         cont = (cont_logit > 0).astype(jnp.float32).at[0].set(start_cont)
         value_feat = sg(feat) if self.act_spec.discrete else feat

@@ -84,7 +84,7 @@ _PARAM_FIELDS = {
     "slow_critic": "slow_critic_params",
 }
 _OPTIMIZER_FIELDS = {"world_model": "wm_opt", "actor": "actor_opt", "critic": "critic_opt"}
-_TRAINING_FIELDS = ("return_norm", "updates", "skipped")
+_TRAINING_FIELDS = ("return_norm", "reward_rms", "updates", "skipped")
 _LEARNER_COUNTERS = {
     "env_steps": np.int64,
     "train_steps": np.int64,

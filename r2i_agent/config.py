@@ -54,6 +54,10 @@ class WorldModelConfig:
     # Init scale of the reward head's output layer: 0 = zeros (DreamerV3, R2I). A zero output
     # layer is a saddle for rewards that are an XOR of features (benchmarks/README.md).
     reward_outscale: float = 0.0
+    # > 0 (symlog_mse only): the head regresses symlog(r) / s, s = max(EMA of the batches' RMS
+    # of symlog(r), this floor), and predicts s * out. Adam's step noise on an O(1)-scaled output
+    # swamps rewards of ±1/48 (RepeatPrevious-Easy) but not ±1 (benchmarks/README.md); 0 = off.
+    reward_norm_floor: float = 0.0
     dyn_scale: float = 0.5
     rep_scale: float = 0.1
     free_nats: float = 1.0
@@ -64,6 +68,7 @@ class WorldModelConfig:
     model_eps: float = 1e-8
     model_clip: float = 1000.0
     model_weight_decay: float = 0.0
+    reward_norm_decay: float = 0.99  # EMA decay of the reward RMS (with reward_norm_floor > 0)
 
 
 @dataclass(frozen=True)
@@ -141,12 +146,21 @@ class R2IConfig:
             "gamma": (ac.gamma, 0.0, 1.0), "lam": (ac.lam, 0.0, 1.0),
             "unimix": (wm.unimix, 0.0, 1.0), "retnorm_decay": (ac.retnorm_decay, 0.0, 1.0),
             "slow_critic_fraction": (ac.slow_critic_fraction, 0.0, 1.0),
+            "reward_norm_decay": (wm.reward_norm_decay, 0.0, 1.0),
         }  # fmt: skip
         for name, (value, low, high) in ranges.items():
             if not low <= value <= high:
                 raise ValueError(f"{name} must lie in [{low}, {high}], got {value!r}.")
         if ssm.dt_min > ssm.dt_max:
             raise ValueError(f"dt_min={ssm.dt_min} must not exceed dt_max={ssm.dt_max}.")
+        if wm.reward_norm_floor < 0 or (
+            wm.reward_norm_floor > 0 and wm.reward_head != "symlog_mse"
+        ):
+            raise ValueError(
+                f"reward_norm_floor={wm.reward_norm_floor!r} with reward_head="
+                f"{wm.reward_head!r}: the floor must be >= 0 and applies to 'symlog_mse' only; "
+                "pass reward_norm_floor=0 with a twohot head."
+            )
         if wm.reward_bins < 2:
             raise ValueError(f"reward_bins must be at least 2, got {wm.reward_bins}.")
         choices = {
@@ -308,10 +322,11 @@ def _cpu() -> R2IConfig:
 
     Beyond the smaller sizes it departs from the paper's world-model loss where the memory
     tasks need it (benchmarks/README.md, "memory_diagnosis.py"): the heads read (z, h, x), the
-    reward head is a symlog-MSE regressor with a random (not zero) output init, KL_rep is off
-    and KL_dyn trains the prior head only. With DreamerV3's loss the world model does not
-    learn MemoryLength-10's XOR reward in the 1500-3000 updates tried; with these it does
-    within 1500.
+    reward head is a symlog-MSE regressor with a random (not zero) output init and targets
+    normalised by a running RMS (``reward_norm_floor``), KL_rep is off and KL_dyn trains the
+    prior head only. With DreamerV3's loss the world model does not learn MemoryLength-10's
+    XOR reward in the 1500-3000 updates tried; with these it does within 1500, and learns
+    RepeatPrevious-Easy's ±1/48 rewards within 1000-1500 (not within 3000 unnormalised).
     """
     return R2IConfig(
         world_model=WorldModelConfig(
@@ -328,6 +343,7 @@ def _cpu() -> R2IConfig:
             head_features="full",
             reward_head="symlog_mse",
             reward_outscale=1.0,
+            reward_norm_floor=0.01,
             rep_scale=0.0,
             prior_stop_grad=True,
             model_lr=1e-3,

@@ -197,11 +197,16 @@ def shifted_actions(act_spec: ActionSpec, action: jax.Array) -> jax.Array:
 
 
 def world_model_loss(
-    params: Any, wm: WorldModel, batch: dict[str, jax.Array], key: jax.Array
+    params: Any,
+    wm: WorldModel,
+    batch: dict[str, jax.Array],
+    key: jax.Array,
+    reward_scale: jax.Array | float = 1.0,
 ) -> tuple[jax.Array, tuple[dict[str, jax.Array], State]]:
     """Eq. 4: prediction + 0.5 max(1, KL_dyn) + 0.1 max(1, KL_rep), averaged over (B, T).
 
-    Returns the loss and (per-term means, the posterior states (B, T, ...)).
+    ``reward_scale`` is s of :func:`reward_loss` (see :func:`reward_scale`). Returns the loss and
+    (per-term means, the posterior states (B, T, ...)).
     """
     cfg = wm.cfg
     obs = {k.name: batch[k.name] for k in wm.obs_spec.keys}
@@ -221,7 +226,9 @@ def world_model_loss(
         name = key_spec.name
         err = (recon[name] - targets[name]) ** 2
         terms[f"dec/{name}"] = err.reshape((*err.shape[:2], -1)).sum(-1)
-    terms["rew"] = reward_loss(cfg, reward_logits, batch["reward"].astype(jnp.float32))
+    terms["rew"] = reward_loss(
+        cfg, reward_logits, batch["reward"].astype(jnp.float32), reward_scale
+    )
     cont_target = 1.0 - batch["is_terminal"].astype(jnp.float32)
     terms["con"] = optax_sigmoid_bce(cont_logit, cont_target)
     prior_logit = prior["logit"]
@@ -239,22 +246,45 @@ def world_model_loss(
     metrics["wm/kl_rep"] = kl_rep.mean()
     metrics["wm/post_entropy"] = dists.categorical_entropy(post["logit"]).sum(-1).mean()
     metrics["wm/prior_entropy"] = dists.categorical_entropy(prior_logit).sum(-1).mean()
-    metrics["wm/reward_pred"] = reward_mean(cfg, reward_logits).mean()
+    metrics["wm/reward_pred"] = reward_mean(cfg, reward_logits, reward_scale).mean()
     return loss, (metrics, post)
 
 
-def reward_loss(cfg: WorldModelConfig, out: jax.Array, reward: jax.Array) -> jax.Array:
-    """-log p(r): twohot NLL over symlog bins, or the symlog squared error (spec §3.4)."""
+def reward_loss(
+    cfg: WorldModelConfig, out: jax.Array, reward: jax.Array, scale: jax.Array | float = 1.0
+) -> jax.Array:
+    """-log p(r): twohot NLL over symlog bins (spec §3.4), or (out - symlog(r) / s)^2."""
     if cfg.reward_head == "symlog_mse":
-        return (out[..., 0] - dists.symlog(reward)) ** 2
+        return (out[..., 0] - dists.symlog(reward) / sg(scale)) ** 2
     return dists.twohot_nll(out, reward, dists.twohot_bins(cfg.reward_bins))
 
 
-def reward_mean(cfg: WorldModelConfig, out: jax.Array) -> jax.Array:
+def reward_mean(cfg: WorldModelConfig, out: jax.Array, scale: jax.Array | float = 1.0) -> jax.Array:
     """The predicted reward from the reward head's output (..., bins or 1) -> (...)."""
     if cfg.reward_head == "symlog_mse":
-        return dists.symexp(out[..., 0])
+        return dists.symexp(out[..., 0] * scale)
     return dists.twohot_mean(out, dists.twohot_bins(cfg.reward_bins))
+
+
+def update_reward_rms(
+    cfg: WorldModelConfig, rms: jax.Array, reward: jax.Array, first: jax.Array
+) -> jax.Array:
+    """EMA of the batch RMS of symlog(r); ``first`` (the first update) takes the batch's RMS.
+
+    A non-finite batch leaves the statistic unchanged.
+    """
+    batch_rms = jnp.sqrt(jnp.mean(dists.symlog(reward.astype(jnp.float32)) ** 2))
+    new = jnp.where(
+        first, batch_rms, cfg.reward_norm_decay * rms + (1 - cfg.reward_norm_decay) * batch_rms
+    )
+    return jnp.where(jnp.isfinite(batch_rms), new, rms)
+
+
+def reward_scale(cfg: WorldModelConfig, rms: jax.Array) -> jax.Array | float:
+    """s of :func:`reward_loss`: max(rms, ``reward_norm_floor``), or 1 when that is 0 (off)."""
+    if cfg.reward_norm_floor <= 0:
+        return 1.0
+    return jnp.maximum(rms, cfg.reward_norm_floor)
 
 
 def optax_sigmoid_bce(logit: jax.Array, target: jax.Array) -> jax.Array:

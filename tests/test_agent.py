@@ -32,6 +32,7 @@ def tiny_config(sequence_model: str, policy_features: str = "full") -> R2IConfig
         head_features="output",
         reward_head="twohot",
         reward_outscale=0.0,
+        reward_norm_floor=0.0,
         rep_scale=0.1,
         prior_stop_grad=False,
         imag_starts=0,
@@ -88,6 +89,7 @@ def s3m_cpu_loss() -> Setup:
         reward_outscale=cpu.reward_outscale,
         rep_scale=cpu.rep_scale,
         prior_stop_grad=cpu.prior_stop_grad,
+        reward_norm_floor=cpu.reward_norm_floor,
     )
 
 
@@ -150,6 +152,10 @@ def test_train_steps_lower_world_model_loss(model_name: str, request: pytest.Fix
     assert int(state.updates) == steps
     np.testing.assert_array_equal(state.skipped, [0, 0, 0])
     assert history[-1]["train/skipped_updates"] == 0
+    # The reward-RMS EMA of a fixed batch is that batch's RMS of symlog(r).
+    r = make_batch(setup.agent, 0)["reward"].astype(np.float64)
+    rms = np.sqrt(np.mean((np.sign(r) * np.log1p(np.abs(r))) ** 2))
+    np.testing.assert_allclose(float(state.reward_rms), rms, rtol=1e-4)
 
 
 def test_train_step_compiles_once(s3m: Setup) -> None:

@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 from gymnasium import spaces
 
-from r2i_agent.config import SSMConfig, WorldModelConfig
+from r2i_agent.config import SSMConfig, WorldModelConfig, get_preset
 from r2i_agent.spaces import action_spec, obs_spec
 from r2i_agent.world_model import WorldModel, features, observe, world_model_loss
 
@@ -614,3 +614,63 @@ def test_reward_outscale_sets_the_reward_head_output_init() -> None:
     fan_in, fan_out = kernels[1.0].shape
     std = kernels[1.0].std()
     assert 0.5 * np.sqrt(2.0 / (fan_in + fan_out)) < std < 1.5 * np.sqrt(2.0 / (fan_in + fan_out))
+
+
+def test_reward_norm_regresses_symlog_rewards_divided_by_an_ema_rms() -> None:
+    """``reward_norm_floor=f > 0``: the symlog_mse head regresses symlog(r) / s and predicts
+    symexp(s * out), with s = max(EMA of the batch RMS of symlog(r), f); twohot rejects it."""
+    from r2i_agent.world_model import reward_loss, reward_mean, reward_scale, update_reward_rms
+
+    cfg = dataclasses.replace(
+        wm_config("s3m"), reward_head="symlog_mse", reward_outscale=1.0, reward_norm_floor=0.05
+    )
+    rng = np.random.default_rng(4)
+    rewards = [rng.normal(0.0, 0.02, (B, T)).astype(np.float32) for _ in range(3)]
+    symlog = lambda r: np.sign(r) * np.log1p(np.abs(r))  # noqa: E731
+    rms, expected = jnp.float32(0.0), 0.0
+    for i, r in enumerate(rewards):
+        batch_rms = np.sqrt(np.mean(symlog(r.astype(np.float64)) ** 2))
+        expected = batch_rms if i == 0 else 0.99 * expected + 0.01 * batch_rms
+        rms = update_reward_rms(cfg, rms, jnp.asarray(r), jnp.asarray(i == 0))
+        np.testing.assert_allclose(float(rms), expected, rtol=1e-5)
+    bad = np.full((B, T), np.nan, np.float32)
+    assert float(update_reward_rms(cfg, rms, jnp.asarray(bad), jnp.asarray(False))) == float(rms)
+    assert float(reward_scale(cfg, jnp.float32(0.2))) == pytest.approx(0.2)
+    assert float(reward_scale(cfg, jnp.float32(0.001))) == pytest.approx(0.05)  # the floor
+    assert reward_scale(dataclasses.replace(cfg, reward_norm_floor=0.0), jnp.float32(0.2)) == 1.0
+
+    out = rng.normal(0.0, 1.0, (B, T, 1)).astype(np.float32)
+    r, o = rewards[0].astype(np.float64), out[..., 0].astype(np.float64)
+    np.testing.assert_allclose(
+        reward_loss(cfg, out, rewards[0], 0.05), (o - symlog(r) / 0.05) ** 2, rtol=1e-5
+    )
+    np.testing.assert_allclose(
+        reward_mean(cfg, out, 0.05), np.sign(0.05 * o) * np.expm1(np.abs(0.05 * o)), rtol=1e-5
+    )
+
+    # world_model_loss applies s to the head's output: loss/rew = mean (out - symlog(r) / s)^2.
+    space, actions = spaces.Box(-1.0, 1.0, (OBS,), np.float32), spaces.Discrete(N_ACT)
+    wm = WorldModel(cfg, obs_spec(space), action_spec(actions))
+    batch = {**_batch(seed=5), "reward": rewards[1]}
+    params = jax.jit(
+        lambda k: wm.init(
+            k,
+            {"obs": batch["obs"]},
+            batch["action"],
+            batch["is_first"],
+            k,
+            method=WorldModel.init_all,
+        )  # fmt: skip
+    )(jax.random.key(1))
+    metrics, post = world_model_loss(params, wm, batch, jax.random.key(2), 0.05)[1]
+    head_out, _ = wm.apply(params, features(post, cfg.head_features), method=WorldModel.heads)
+    want = np.mean((np.asarray(head_out[..., 0], np.float64) - symlog(rewards[1]) / 0.05) ** 2)
+    np.testing.assert_allclose(float(metrics["loss/rew"]), want, rtol=1e-4)
+
+    for bad_cfg in (
+        {"reward_norm_floor": -0.1},
+        {"reward_norm_floor": 0.1, "reward_head": "twohot"},
+        {"reward_norm_decay": 1.5},
+    ):
+        with pytest.raises(ValueError, match="reward_norm"):
+            get_preset("cpu").override(**bad_cfg)
