@@ -14,12 +14,13 @@ For every (setting, batch shape) it builds three agents, ``s3m`` (parallel scan)
 * ``imagine``: jit of ``Agent.imagine`` from all B*T posterior states (horizon from the config);
 * ``predict``: ``R2I.predict()`` (the SB3 face, numpy in and out) for n_envs 1 and 8.
 
-Compile time is ``lower`` + ``compile`` wall time, plus the first call minus the steady-state
-median. FLOPs come from XLA's ``cost_analysis()``; XLA counts a ``while`` (``lax.scan``) body
-once, not once per iteration (checked in every run on a toy scan), so every ``lax.scan`` in the
-step's jaxpr is compiled alone, costed and added ``length - 1`` more times (recursively for
-nested scans). Peak memory is XLA's ``memory_analysis()`` of each compiled function
-(arguments + outputs + temporaries - aliased), not a process RSS.
+Compile time is ``lower`` + ``compile`` wall time, plus the first call's excess over the
+steady-state median (0 when the first call was not slower). FLOPs come from XLA's
+``cost_analysis()``; XLA counts a ``while`` (``lax.scan``) body once, not once per iteration
+(checked in every run on a toy scan), so every ``lax.scan`` in the step's jaxpr is compiled
+alone, costed and added ``length - 1`` more times (recursively for nested scans). Peak memory
+is XLA's ``memory_analysis()`` of each compiled function (arguments + outputs + temporaries -
+aliased), not a process RSS.
 """
 
 from __future__ import annotations
@@ -258,13 +259,17 @@ class Variant:
         for name, info in self.funcs.items():
             med = statistics.median(self.times[name])
             info = dict(info, times_s=self.times[name], median_s=med)
-            info["compile_total_s"] = (
-                info["lower_s"] + info["compile_s"] + info["first_call_s"] - med
-            )
+            info["compile_total_s"] = compile_total(info, med)
             if "flops" in info:
                 info["flops_per_s"] = info["flops"]["flops"] / med
             out[name] = info
         return out
+
+
+def compile_total(info: dict[str, Any], median_s: float) -> float:
+    """``lower`` + ``compile`` + the first call's warm-up over the steady median (never < 0:
+    under load the first call can be faster than the median)."""
+    return info["lower_s"] + info["compile_s"] + max(0.0, info["first_call_s"] - median_s)
 
 
 # --------------------------------------------------------------------------- predict

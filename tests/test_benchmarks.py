@@ -73,3 +73,11 @@ def test_markdown_table(tiny_run):
     speed, _, result = tiny_run
     table = speed.markdown(result)
     assert "| tiny | 2 x 4 | s3m |" in table and "gru/s3m train" in table
+
+
+def test_compile_total_never_negative():
+    """lower + compile + the first call's excess over the steady median, clamped at 0."""
+    speed = _load_speed()
+    info = {"lower_s": 1.0, "compile_s": 2.0, "first_call_s": 4.0}
+    assert speed.compile_total(info, 1.5) == pytest.approx(5.5)
+    assert speed.compile_total(info, 9.0) == pytest.approx(3.0)  # a first call under the median
