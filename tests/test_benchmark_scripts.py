@@ -120,3 +120,29 @@ def test_ppo_budget_must_be_whole_rollouts() -> None:
     common.check_plan([ppo], 4096, 2048)
     with pytest.raises(ValueError, match="rollouts"):
         common.check_plan([ppo], 5000, 2048)
+
+
+def test_core_curve_json_and_png(tmp_path: pathlib.Path) -> None:
+    """benchmarks/core_curve.py on a tiny budget: one evaluation per ``--every`` env steps."""
+    core_curve = _load("core_curve")
+    overrides = '{"batch_size": 2, "batch_length": 8, "learning_starts": 32, "train_ratio": 16}'
+    report = core_curve.main(
+        [
+            "r2i/MemoryLength-10-v0",
+            overrides,
+            "--steps",
+            "96",
+            "--every",
+            "48",
+            "--out",
+            str(tmp_path),
+        ]  # fmt: skip
+    )
+    assert [c["env_steps"] for c in report["curve"]] == [48, 96]
+    assert all(-1.0 <= c["mean_return"] <= 1.0 for c in report["curve"])
+    assert report["curve"][-1]["train_steps"] > 0
+    stem = "core_curve_MemoryLength-10-v0_batch_size-2_batch_length-8_learning_starts-32"
+    stem += "_train_ratio-16"
+    saved = json.loads((tmp_path / f"{stem}.json").read_text())
+    assert saved["command"].startswith("python benchmarks/core_curve.py r2i/MemoryLength-10-v0")
+    assert (tmp_path / f"{stem}.png").stat().st_size > 0
