@@ -4,6 +4,13 @@ Trains ``Learner(get_preset(PRESET).override(**OVERRIDES), 1 env, seed)`` and, e
 ``--every`` env steps, evaluates the deterministic policy on 100 episodes (10 envs, seed 100),
 as ``tests/test_learning.py`` does; it stops at ``--steps`` env steps or ``--minutes``.
 
+``--probe`` (discrete actions) also splits the agent's error between the world model and the
+actor, on 64 replay windows of length 64 at each evaluation: for every posterior state it takes
+the policy's greedy action and the action whose one-step imagined reward r_{t+1}(a) the world
+model rates highest (``wm_greedy``), and reports how often they agree. On RepeatPrevious it also
+scores both, and the action actually taken, against the env's rule (the suit shown k-1 steps
+before), on the rewarded steps.
+
     python benchmarks/core_curve.py r2i/RepeatPrevious-Easy-v0 '{"actor_lr": 3e-4}' \\
         [--preset cpu] [--steps 20000] [--every 5000] [--minutes 60] [--seed 0] [--out DIR]
 
@@ -17,36 +24,117 @@ import argparse
 import json
 import sys
 import time
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
+import jax
+import jax.numpy as jnp
+import numpy as np
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import r2i_agent  # noqa: F401  (registers the envs)
+from r2i_agent.agent import Agent
 from r2i_agent.config import get_preset
 from r2i_agent.train import Learner, evaluate
+from r2i_agent.world_model import (
+    WorldModel,
+    encode_action,
+    features,
+    observe,
+    reward_mean,
+    reward_scale,
+    shifted_actions,
+)
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
 
 
+def greedy_fn(agent: Agent) -> Callable:
+    """Jitted (wm_params, actor_params, reward_rms, batch, key) -> (policy greedy action,
+    argmax_a of the world model's one-step r_{t+1}(a)), both (B, T), at every posterior state."""
+    wm, cfg, spec = agent.wm, agent.config.world_model, agent.act_spec
+    if not spec.discrete or spec.nvec:
+        raise ValueError("--probe needs a Discrete action space (not MultiDiscrete or Box).")
+
+    def fn(wm_params, actor_params, reward_rms, batch, key):
+        obs = {k.name: batch[k.name] for k in wm.obs_spec.keys}
+        embed = wm.apply(wm_params, obs, 2, method=WorldModel.encode)
+        state0 = wm.apply(wm_params, batch["is_first"].shape[:1], method=WorldModel.initial)
+        prev = shifted_actions(spec, batch["action"])
+        post, _ = observe(wm, wm_params, embed, prev, batch["is_first"], state0, key)
+        policy = jnp.argmax(agent.actor.apply(actor_params, features(post, agent.feature_kind)), -1)
+        scale = reward_scale(cfg, reward_rms)
+
+        def reward_of(action: jax.Array) -> jax.Array:
+            act = encode_action(spec, jnp.full(batch["action"].shape, action))
+            nxt = wm.apply(wm_params, post, act, key, method=WorldModel.img_step)
+            out, _ = wm.apply(wm_params, features(nxt, cfg.head_features), method=WorldModel.heads)
+            return reward_mean(cfg, out, scale)
+
+        rewards = jax.vmap(reward_of, out_axes=-1)(jnp.arange(spec.size))
+        return policy, jnp.argmax(rewards, -1)
+
+    return jax.jit(fn)
+
+
+def repeat_previous_rule(batch: dict[str, np.ndarray], k: int) -> tuple[np.ndarray, np.ndarray]:
+    """RepeatPrevious's correct action (the suit shown k-1 steps before) and where it is scored:
+    the episode began at least k-1 steps earlier inside the window, and the step is not last."""
+    obs, first = batch["obs"].astype(np.int64), batch["is_first"]
+    correct = np.zeros_like(obs)
+    scored = np.zeros_like(first)
+    for t in range(k - 1, obs.shape[1]):
+        correct[:, t] = obs[:, t - k + 1]
+        scored[:, t] = ~first[:, t - k + 2 : t + 1].any(1) & ~batch["is_last"][:, t]
+    return correct, scored
+
+
+def probe(learner: Learner, greedy: Callable, rule_k: int | None) -> dict[str, float]:
+    """The --probe record for the learner's current state (see the module docstring)."""
+    # Its own generator: probing must not change the batches training draws next.
+    batch = learner.replay.sample(64, 64, rng=np.random.default_rng(learner.env_steps))
+    state = learner.state
+    out = greedy(state.wm_params, state.actor_params, state.reward_rms, batch, jax.random.key(1))
+    policy, wm_greedy = (np.asarray(x) for x in out)
+    record = {
+        "policy_wm_agreement": float((policy == wm_greedy).mean()),
+        "actor_entropy": learner.last_metrics.get("actor/entropy", float("nan")),
+    }
+    if rule_k is not None:
+        correct, scored = repeat_previous_rule(batch, rule_k)
+        for name, action in (("policy", policy), ("wm_greedy", wm_greedy),
+                             ("taken", batch["action"])):  # fmt: skip
+            record[f"{name}_accuracy"] = float((action == correct)[scored].mean())
+    return record
+
+
 def run(
     env_id: str, overrides: dict[str, Any], preset: str, steps: int, every: int, minutes: float,
-    seed: int,
+    seed: int, with_probe: bool = False,
 ) -> dict[str, Any]:  # fmt: skip
-    """The curve: a list of {env_steps, train_steps, mean_return, seconds}."""
+    """The curve: a list of {env_steps, train_steps, mean_return, seconds[, probe fields]}."""
     venv = DummyVecEnv([lambda: gym.make(env_id)])
     venv.seed(seed)
     eval_env = DummyVecEnv([lambda: gym.make(env_id) for _ in range(10)])
     learner = Learner(get_preset(preset).override(**overrides), venv, seed=seed)
+    unwrapped = venv.envs[0].unwrapped
+    rule_k = unwrapped.k if type(unwrapped).__name__ == "RepeatPrevious" else None
+    greedy = greedy_fn(learner.agent) if with_probe else None
     start, curve = time.time(), []
     while learner.env_steps < steps and time.time() - start < 60 * minutes:
         learner.learn(every)
         mean = float(evaluate(learner.agent, learner.state, eval_env, 100, seed=100).mean())
         curve.append({"env_steps": learner.env_steps, "train_steps": learner.train_steps,
                       "mean_return": mean, "seconds": time.time() - start})  # fmt: skip
-        print(f"  env steps {learner.env_steps}: mean return {mean:.3f}", flush=True)
+        if with_probe:
+            curve[-1].update(probe(learner, greedy, rule_k))
+        extra = {
+            k: round(v, 3) for k, v in curve[-1].items() if k.endswith(("accuracy", "agreement"))
+        }
+        print(f"  env steps {learner.env_steps}: mean return {mean:.3f} {extra or ''}", flush=True)
     return {"env_id": env_id, "preset": preset, "overrides": overrides, "seed": seed,
             "curve": curve}  # fmt: skip
 
@@ -60,11 +148,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--every", type=int, default=5_000)
     parser.add_argument("--minutes", type=float, default=60.0)
     parser.add_argument("--seed", type=int, default=0)
+    parser.add_argument("--probe", action="store_true", help="world model vs actor (see above)")
     parser.add_argument("--out", default="benchmarks/results")
     args = parser.parse_args(argv)
     overrides = json.loads(args.overrides)
     result = run(args.env_id, overrides, args.preset, args.steps, args.every, args.minutes,
-                 args.seed)  # fmt: skip
+                 args.seed, args.probe)  # fmt: skip
     report = {
         "command": common.command_line("core_curve.py", argv),
         "machine": common.machine_info(),

@@ -333,7 +333,7 @@ class Agent:
         )
         wm_cfg = self.config.world_model
         reward = reward_mean(wm_cfg, reward_logits, reward_scale(wm_cfg, state.reward_rms))
-        bins = dists.twohot_bins(self.config.world_model.reward_bins)
+        bins = dists.twohot_bins(wm_cfg.reward_bins)
         cont = (cont_logit > 0).astype(jnp.float32).at[0].set(start_cont)
         value_feat = sg(feat) if self.act_spec.discrete else feat
         value = dists.twohot_mean(self.critic.apply(state.critic_params, value_feat), bins)

@@ -225,7 +225,9 @@ class SequenceReplay:
 
     # ------------------------------------------------------------------ sampling
 
-    def sample(self, batch_size: int, batch_length: int) -> dict[str, np.ndarray]:
+    def sample(
+        self, batch_size: int, batch_length: int, rng: np.random.Generator | None = None
+    ) -> dict[str, np.ndarray]:
         """Sample ``batch_size`` windows of ``batch_length`` consecutive records.
 
         Returns a dict ``key -> array (B, T, ...)`` (fresh arrays, stored dtypes). Each window
@@ -234,6 +236,9 @@ class SequenceReplay:
         boundaries and keep the stored flags, except that ``is_first[:, 0]`` is set to True (if
         the key exists): training sequences start from the initial latent state, and the carried
         train state is discarded every batch (spec §2.3), so the first step must reset the model.
+
+        ``rng`` draws the windows instead of the buffer's own seeded generator (which it then
+        leaves untouched), e.g. for diagnostics that must not change what training samples.
 
         Raises ``ValueError`` if no stream holds ``batch_length`` records yet (see
         ``can_sample``) or if ``batch_length`` exceeds ``capacity_per_env``.
@@ -253,7 +258,7 @@ class SequenceReplay:
                 f"holds {int(self._count.max())} records (stream lengths {self._count.tolist()}); "
                 "check can_sample(batch_length) first"
             )
-        flat = self._rng.integers(0, total, size=batch_size)
+        flat = (self._rng if rng is None else rng).integers(0, total, size=batch_size)
         ends = np.cumsum(starts)
         env = np.searchsorted(ends, flat, side="right")  # (B,)
         offset = flat - (ends[env] - starts[env])  # start, counted from the oldest record

@@ -12,7 +12,11 @@ import pathlib
 from types import ModuleType
 from typing import Any
 
+import gymnasium as gym
+import numpy as np
 import pytest
+
+import r2i_agent  # noqa: F401  (registers the envs)
 
 pytest.importorskip("sb3_contrib")
 
@@ -146,3 +150,37 @@ def test_core_curve_json_and_png(tmp_path: pathlib.Path) -> None:
     saved = json.loads((tmp_path / f"{stem}.json").read_text())
     assert saved["command"].startswith("python benchmarks/core_curve.py r2i/MemoryLength-10-v0")
     assert (tmp_path / f"{stem}.png").stat().st_size > 0
+
+
+def test_core_curve_repeat_previous_rule_matches_the_env() -> None:
+    """The probe's rule, fed a real episode, names exactly the actions the env rewards."""
+    core_curve = _load("core_curve")
+    env = gym.make("r2i/RepeatPrevious-Easy-v0")
+    obs, _ = env.reset(seed=3)
+    rng = np.random.default_rng(0)
+    steps = {"obs": [obs], "reward": [0.0], "is_first": [True], "is_last": [False]}
+    actions = []
+    for _ in range(40):
+        action = int(rng.integers(4))
+        obs, reward, terminated, truncated, _ = env.step(action)
+        actions.append(action)
+        for key, value in zip(steps, (obs, reward, False, terminated or truncated), strict=True):
+            steps[key].append(value)
+    batch = {key: np.asarray(value)[None] for key, value in steps.items()}
+    correct, scored = core_curve.repeat_previous_rule(batch, env.unwrapped.k)
+    paid = np.asarray(steps["reward"][1:]) != 0  # reward of the action taken at step t
+    np.testing.assert_array_equal(scored[0, :40], paid)
+    right = np.asarray(steps["reward"][1:]) > 0
+    np.testing.assert_array_equal((np.asarray(actions) == correct[0, :40])[paid], right[paid])
+
+
+def test_core_curve_probe_records(tmp_path: pathlib.Path) -> None:
+    """--probe adds the world-model/actor split to every evaluation on RepeatPrevious."""
+    core_curve = _load("core_curve")
+    overrides = '{"batch_size": 2, "batch_length": 8, "learning_starts": 64, "train_ratio": 16}'
+    args = ["r2i/RepeatPrevious-Easy-v0", overrides, "--steps", "64", "--every", "64"]
+    report = core_curve.main([*args, "--probe", "--out", str(tmp_path)])
+    (record,) = report["curve"]
+    for name in ("policy_wm_agreement", "policy_accuracy", "wm_greedy_accuracy", "taken_accuracy"):
+        assert 0.0 <= record[name] <= 1.0, name
+    assert 0.15 < record["taken_accuracy"] < 0.35  # the prefill acts at random: 1 in 4

@@ -198,6 +198,14 @@ def test_deterministic_under_seed():
     assert not np.array_equal(_filled(7).sample(16, 8)["counter"], c.sample(16, 8)["counter"])
 
 
+def test_external_rng_leaves_the_buffers_own_draws_unchanged():
+    a, b = _filled(7), _filled(7)
+    side = a.sample(16, 8, rng=np.random.default_rng(3))
+    _assert_batches_equal(side, b.sample(16, 8, rng=np.random.default_rng(3)))
+    for _ in range(2):  # a's own stream continues as if the side draw never happened
+        _assert_batches_equal(a.sample(16, 8), b.sample(16, 8))
+
+
 def test_state_dict_round_trip_same_next_batches():
     rb = _filled(5)
     rb.sample(4, 8)
