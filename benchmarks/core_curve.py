@@ -108,14 +108,26 @@ def probe(learner: Learner, greedy: Callable, rule_k: int | None) -> dict[str, f
         for name, action in (("policy", policy), ("wm_greedy", wm_greedy),
                              ("taken", batch["action"])):  # fmt: skip
             record[f"{name}_accuracy"] = float((action == correct)[scored].mean())
+        # Of the policy's errors, the share naming the suit shown one step before or after the
+        # right one (a blurred read-out of the lag), and, as a control, two steps away.
+        obs, wrong = batch["obs"].astype(np.int64), scored & (policy != correct)
+        wrong &= ~np.roll(batch["is_first"], rule_k - 1, 1) & ~np.roll(batch["is_first"], rule_k, 1)
+        wrong[:, : rule_k + 2] = False
+        for name, gap in (("neighbour", 1), ("far", 2)):
+            named = policy == np.roll(obs, rule_k - 1 + gap, 1)
+            if rule_k - 1 - gap >= 0:  # the newer suit, if it was shown before step t
+                named |= policy == np.roll(obs, rule_k - 1 - gap, 1)
+            record[f"policy_errors_on_{name}_lag"] = float(named[wrong].mean())
     return record
 
 
 def run(
     env_id: str, overrides: dict[str, Any], preset: str, steps: int, every: int, minutes: float,
-    seed: int, with_probe: bool = False,
+    seed: int, with_probe: bool = False, on_eval: Callable[[dict], None] | None = None,
 ) -> dict[str, Any]:  # fmt: skip
-    """The curve: a list of {env_steps, train_steps, mean_return, seconds[, probe fields]}."""
+    """The curve: a list of {env_steps, train_steps, mean_return, seconds[, probe fields]}.
+
+    ``on_eval`` gets the result so far after every evaluation (``main`` saves it each time)."""
     venv = DummyVecEnv([lambda: gym.make(env_id)])
     venv.seed(seed)
     eval_env = DummyVecEnv([lambda: gym.make(env_id) for _ in range(10)])
@@ -135,8 +147,11 @@ def run(
             k: round(v, 3) for k, v in curve[-1].items() if k.endswith(("accuracy", "agreement"))
         }
         print(f"  env steps {learner.env_steps}: mean return {mean:.3f} {extra or ''}", flush=True)
-    return {"env_id": env_id, "preset": preset, "overrides": overrides, "seed": seed,
-            "curve": curve}  # fmt: skip
+        result = {"env_id": env_id, "preset": preset, "overrides": overrides, "seed": seed,
+                  "curve": curve}  # fmt: skip
+        if on_eval is not None:
+            on_eval(result)
+    return result
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -152,25 +167,33 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--out", default="benchmarks/results")
     args = parser.parse_args(argv)
     overrides = json.loads(args.overrides)
-    result = run(args.env_id, overrides, args.preset, args.steps, args.every, args.minutes,
-                 args.seed, args.probe)  # fmt: skip
-    report = {
-        "command": common.command_line("core_curve.py", argv),
-        "machine": common.machine_info(),
-        **result,
-    }
     slug = "_".join([args.env_id.split("/")[-1], *(f"{k}-{v}" for k, v in overrides.items())])
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    common.write_json(out / f"core_curve_{slug}.json", report)
-    plt = common.pyplot()
-    fig, ax = plt.subplots(figsize=(6, 3.5))
-    ax.plot([c["env_steps"] for c in result["curve"]],
-            [c["mean_return"] for c in result["curve"]], "o-")  # fmt: skip
-    ax.set(xlabel="env steps", ylabel="mean return (100 episodes)",
-           title=f"{args.env_id} {args.preset} {overrides or ''}")  # fmt: skip
-    common.save_figure(fig, out / f"core_curve_{slug}.png", dpi=110)
-    return report
+    command = common.command_line("core_curve.py", argv)
+
+    def save(result: dict[str, Any]) -> dict[str, Any]:
+        report = {"command": command, "machine": common.machine_info(), **result}
+        common.write_json(out / f"core_curve_{slug}.json", report)
+        curve = result["curve"]
+        steps = [c["env_steps"] for c in curve]
+        plt = common.pyplot()
+        probed = bool(curve) and "policy_accuracy" in curve[0]
+        fig, axes = plt.subplots(1, 1 + probed, figsize=(6 + 5 * probed, 3.5), squeeze=False)
+        axes[0, 0].plot(steps, [c["mean_return"] for c in curve], "o-")
+        axes[0, 0].set(xlabel="env steps", ylabel="mean return (100 episodes)",
+                       title=f"{args.env_id} {args.preset} {overrides or ''}")  # fmt: skip
+        if probed:
+            for name in ("policy_accuracy", "wm_greedy_accuracy", "taken_accuracy"):
+                axes[0, 1].plot(steps, [c[name] for c in curve], "o-", label=name)
+            axes[0, 1].set(xlabel="env steps", ylabel="accuracy on rewarded replay steps")
+            axes[0, 1].legend()
+        common.save_figure(fig, out / f"core_curve_{slug}.png", dpi=110)
+        return report
+
+    result = run(args.env_id, overrides, args.preset, args.steps, args.every, args.minutes,
+                 args.seed, args.probe, on_eval=save)  # fmt: skip
+    return save(result)
 
 
 if __name__ == "__main__":

@@ -181,6 +181,8 @@ def test_core_curve_probe_records(tmp_path: pathlib.Path) -> None:
     args = ["r2i/RepeatPrevious-Easy-v0", overrides, "--steps", "64", "--every", "64"]
     report = core_curve.main([*args, "--probe", "--out", str(tmp_path)])
     (record,) = report["curve"]
-    for name in ("policy_wm_agreement", "policy_accuracy", "wm_greedy_accuracy", "taken_accuracy"):
+    names = ("policy_wm_agreement", "policy_accuracy", "wm_greedy_accuracy", "taken_accuracy",
+             "policy_errors_on_neighbour_lag", "policy_errors_on_far_lag")  # fmt: skip
+    for name in names:
         assert 0.0 <= record[name] <= 1.0, name
     assert 0.15 < record["taken_accuracy"] < 0.35  # the prefill acts at random: 1 in 4
