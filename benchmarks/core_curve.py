@@ -32,6 +32,7 @@ import gymnasium as gym
 import jax
 import jax.numpy as jnp
 import numpy as np
+from r2i_agent.envs.popgym.repeat_previous import RepeatPrevious
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import r2i_agent  # noqa: F401  (registers the envs)
@@ -42,10 +43,9 @@ from r2i_agent.world_model import (
     WorldModel,
     encode_action,
     features,
-    observe,
+    observe_batch,
     reward_mean,
     reward_scale,
-    shifted_actions,
 )
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -60,11 +60,7 @@ def greedy_fn(agent: Agent) -> Callable:
         raise ValueError("--probe needs a Discrete action space (not MultiDiscrete or Box).")
 
     def fn(wm_params, actor_params, reward_rms, batch, key):
-        obs = {k.name: batch[k.name] for k in wm.obs_spec.keys}
-        embed = wm.apply(wm_params, obs, 2, method=WorldModel.encode)
-        state0 = wm.apply(wm_params, batch["is_first"].shape[:1], method=WorldModel.initial)
-        prev = shifted_actions(spec, batch["action"])
-        post, _ = observe(wm, wm_params, embed, prev, batch["is_first"], state0, key)
+        post, _ = observe_batch(wm, wm_params, batch, key)
         policy = jnp.argmax(agent.actor.apply(actor_params, features(post, agent.feature_kind)), -1)
         scale = reward_scale(cfg, reward_rms)
 
@@ -133,7 +129,7 @@ def run(
     eval_env = DummyVecEnv([lambda: gym.make(env_id) for _ in range(10)])
     learner = Learner(get_preset(preset).override(**overrides), venv, seed=seed)
     unwrapped = venv.envs[0].unwrapped
-    rule_k = unwrapped.k if type(unwrapped).__name__ == "RepeatPrevious" else None
+    rule_k = unwrapped.k if isinstance(unwrapped, RepeatPrevious) else None
     greedy = greedy_fn(learner.agent) if with_probe else None
     start, curve = time.time(), []
     while learner.env_steps < steps and time.time() - start < 60 * minutes:

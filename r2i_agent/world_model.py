@@ -196,6 +196,17 @@ def shifted_actions(act_spec: ActionSpec, action: jax.Array) -> jax.Array:
     return jnp.concatenate([jnp.zeros_like(encoded[:, :1]), encoded[:, :-1]], 1)
 
 
+def observe_batch(
+    wm: WorldModel, params: Any, batch: dict[str, jax.Array], key: jax.Array
+) -> tuple[State, State]:
+    """:func:`observe` on a replay batch: encode o_t, shift the actions, start from x_init."""
+    obs = {k.name: batch[k.name] for k in wm.obs_spec.keys}
+    embed = wm.apply(params, obs, 2, method=WorldModel.encode)
+    state0 = wm.apply(params, batch["is_first"].shape[:1], method=WorldModel.initial)
+    prev_action = shifted_actions(wm.act_spec, batch["action"])
+    return observe(wm, params, embed, prev_action, batch["is_first"], state0, key)
+
+
 def world_model_loss(
     params: Any,
     wm: WorldModel,
@@ -210,11 +221,7 @@ def world_model_loss(
     """
     cfg = wm.cfg
     obs = {k.name: batch[k.name] for k in wm.obs_spec.keys}
-    is_first = batch["is_first"]
-    embed = wm.apply(params, obs, 2, method=WorldModel.encode)
-    state0 = wm.apply(params, is_first.shape[:1], method=WorldModel.initial)
-    prev_action = shifted_actions(wm.act_spec, batch["action"])
-    post, prior = observe(wm, params, embed, prev_action, is_first, state0, key)
+    post, prior = observe_batch(wm, params, batch, key)
 
     feat = features(post, cfg.head_features)
     recon = wm.apply(params, feat, method=WorldModel.decode)
