@@ -317,22 +317,26 @@ def run_grid(
     finish: Callable[[dict[str, Any]], dict[str, Any]],
     save: Callable[[list[dict[str, Any]]], None],
     eval_at_start: bool = False,
+    adapt: Callable[[str, AgentSpec], AgentSpec] | None = None,
 ) -> list[dict[str, Any]]:
     """:func:`run_agent` for every ``(task name, env id)`` x agent x seed.
 
     :param episodes: evaluation episodes for a task name.
     :param finish: adds the script's own fields (``task``, ``success``, ...) to a record.
     :param save: called with all records so far after every run (partial results survive).
+    :param adapt: the spec to run on an env id (default: the spec as given); each record keeps
+        the ``kwargs`` it ran with.
     """
     check_plan(agents, budget, eval_every)
     records: list[dict[str, Any]] = []
     total = len(tasks) * len(agents) * len(seeds)
     for task, env_id in tasks:
-        for spec in agents:
+        for base in agents:
+            spec = adapt(env_id, base) if adapt else base
             for seed in seeds:
                 rec = run_agent(spec, env_id, seed, budget, eval_every, episodes(task),
                                 eval_at_start)  # fmt: skip
-                rec = finish({"task": task, **rec})
+                rec = finish({"task": task, **rec, "kwargs": dict(spec.kwargs)})
                 rec["load_average_after"] = load_average()
                 records.append(rec)
                 save(records)
@@ -378,6 +382,7 @@ def run_benchmark(
     command: str | None = None,
     extra: dict[str, Any] | None = None,
     eval_at_start: bool = False,
+    adapt: Callable[[str, AgentSpec], AgentSpec] | None = None,
 ) -> dict[str, Any]:
     """Run the agent benchmark ``name`` in ``mode``; write ``<out>/<name>.json`` and ``.png``.
 
@@ -388,6 +393,7 @@ def run_benchmark(
     :param finish: adds the script's own fields to each record.
     :param extra: more header fields (before ``records``), such as a success rule.
     :param eval_at_start: evaluate before training too (an evaluation point at 0 steps).
+    :param adapt: per env id, the spec to run (see :func:`run_grid`).
     :return: the result written to the JSON.
     """
     out = pathlib.Path(out)
@@ -435,7 +441,7 @@ def run_benchmark(
 
     records = run_grid(plan["tasks"], specs, seed_list, budget, plan["eval_every"],
                        episodes=episodes, finish=finish, save=save,
-                       eval_at_start=eval_at_start)  # fmt: skip
+                       eval_at_start=eval_at_start, adapt=adapt)  # fmt: skip
     result["load_average_end"] = load_average()
     save(records)
     plot(result, out / f"{name}.png")

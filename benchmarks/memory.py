@@ -14,6 +14,10 @@ given the same env-step budget:
 * ``dreamerv3-gru``: the same with ``sequence_model="gru"``;
 * ``recurrent-ppo``: sb3-contrib ``RecurrentPPO("MlpLstmPolicy", env)``, default settings.
 
+Both R2I agents replay windows that hold a whole episode (``cover_episodes``): the cue and
+the step it pays off must lie in one training sequence, as they do for RecurrentPPO, whose
+LSTM trains on whole episodes.
+
 Every agent is evaluated with SB3's ``evaluate_policy`` (deterministic) after each
 ``eval_every`` env steps. **Success** at the end of training: on MemoryLength, a mean evaluation
 return >= 0.9 (>= 95 % of episodes right); on DiscountingChain, choosing the 1.1 chain: an
@@ -57,6 +61,7 @@ def task_list(lengths: tuple[int, ...], delays: tuple[int, ...]) -> list[tuple[s
 # random prefill steps in a 4096-step run). A compute budget, not a tuned value:
 # --r2i-train-ratio 256 restores the preset.
 R2I_CPU = {"preset": "cpu", "train_ratio": 8}
+COVER_EPISODES = 2  # R2I's replay window: at least this many episodes, so each holds a whole one
 R2I_TINY = {"preset": "cpu", "batch_size": 2, "batch_length": 8, "learning_starts": 32,
             "train_ratio": 16}  # fmt: skip
 
@@ -69,6 +74,45 @@ MODES: dict[str, dict[str, Any]] = {
     "tiny": dict(tasks=task_list((10,), ()), seeds=1, steps=256, eval_every=128, r2i=R2I_TINY,
                  ppo={"n_steps": 128}, episodes={"MemoryLength": 2, "DiscountingChain": 2}),
 }  # fmt: skip
+
+
+def episode_length(env_id: str) -> int:
+    """Steps in one episode of ``env_id`` (fixed for these tasks), by running one."""
+    import gymnasium as gym
+
+    import r2i_agent  # noqa: F401  (registers the r2i/ ids)
+
+    env = gym.make(env_id)
+    env.reset(seed=0)
+    steps, done = 0, False
+    while not done:
+        _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+        steps, done = steps + 1, terminated or truncated
+    env.close()
+    return steps
+
+
+def cover_episodes(env_id: str, spec: common.AgentSpec) -> common.AgentSpec:
+    """The R2I ``spec`` with ``batch_length`` a power of two >= ``COVER_EPISODES`` episodes.
+
+    With the cpu preset's 64-step windows, MemoryLength-60/100's cue and query (and
+    DiscountingChain's choice and payout) would never share a training sequence, so those
+    tasks could not be learnt at any budget. ``batch_size`` shrinks to keep the replayed steps
+    per batch (and so the gradient steps per env step at a given train_ratio) unchanged.
+    """
+    if spec.algo != "r2i":
+        return spec
+    from r2i_agent.config import get_preset
+
+    preset = get_preset(spec.kwargs.get("preset", "cpu"))
+    size = spec.kwargs.get("batch_size", preset.batch_size)
+    length = spec.kwargs.get("batch_length", preset.batch_length)
+    need = COVER_EPISODES * episode_length(env_id)
+    if length >= need:
+        return spec
+    window = 1 << (need - 1).bit_length()
+    kwargs = {**spec.kwargs, "batch_length": window, "batch_size": max(1, size * length // window)}
+    return common.AgentSpec(spec.name, spec.algo, kwargs)
 
 
 def agents(r2i: dict[str, Any], ppo: dict[str, Any]) -> list[common.AgentSpec]:
@@ -130,7 +174,9 @@ def run(
     }
     return common.run_benchmark(
         "memory", mode, MODES[mode], out, agents, finish, plot, steps, seeds, r2i_train_ratio,
-        command, extra={"success_rule": success_rule},
+        command, extra={"success_rule": success_rule, "r2i_window": f"cover_episodes: "
+        f"batch_length >= {COVER_EPISODES} episodes (power of two), same batch_size x "
+        "batch_length"}, adapt=None if mode == "tiny" else cover_episodes,
     )  # fmt: skip
 
 

@@ -85,9 +85,38 @@ def test_memory_json_png_and_table(memory_run: tuple[ModuleType, pathlib.Path, d
     assert len(data["records"]) == 3 and {r["task"] for r in data["records"]} == {"MemoryLength-10"}
     r2i = {a["name"]: a["kwargs"] for a in data["agents"]}
     assert r2i["r2i"]["sequence_model"] == "s3m" and r2i["dreamerv3-gru"]["sequence_model"] == "gru"
+    for rec in data["records"]:  # the tiny mode keeps its own small windows
+        assert rec["kwargs"] == r2i[rec["agent"]]
     table = memory.markdown(result)
     for agent in ("r2i", "dreamerv3-gru", "recurrent-ppo"):
         assert f"| {agent} | MemoryLength-10 | " in table
+
+
+def test_memory_r2i_windows_hold_whole_episodes() -> None:
+    """Tasks longer than the cpu preset's 64-step window get a longer one, same steps per batch."""
+    memory = _load("memory")
+    base = memory.agents(memory.R2I_CPU, {})
+    lengths = {"MemoryLength-10": 11, "MemoryLength-100": 101, "DiscountingChain-30": 100}
+    for task, env_id in memory.task_list(memory.MEMORY_LENGTHS, memory.DELAYS):
+        if task in lengths:
+            assert memory.episode_length(env_id) == lengths[task]
+        for spec in base:
+            adapted = memory.cover_episodes(env_id, spec)
+            if spec.algo != "r2i":
+                assert adapted == spec
+                continue
+            window = adapted.kwargs.get("batch_length", 64)
+            assert window >= 2 * memory.episode_length(env_id) or window == 64 < 2 * 11
+            assert window & (window - 1) == 0
+            assert adapted.kwargs.get("batch_size", 16) * window == 16 * 64
+            assert {k: v for k, v in adapted.kwargs.items() if not k.startswith("batch")} == (
+                spec.kwargs
+            )
+    windows = {t: memory.cover_episodes(e, base[0]).kwargs.get("batch_length", 64)
+               for t, e in memory.task_list(memory.MEMORY_LENGTHS, memory.DELAYS)}  # fmt: skip
+    assert windows == {"MemoryLength-10": 64, "MemoryLength-30": 64, "MemoryLength-60": 128,
+                       "MemoryLength-100": 256, "DiscountingChain-10": 256,
+                       "DiscountingChain-30": 256, "DiscountingChain-100": 256}  # fmt: skip
 
 
 def test_popgym_json_png_and_table(popgym_run: tuple[ModuleType, pathlib.Path, dict]) -> None:
