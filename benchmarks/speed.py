@@ -308,6 +308,29 @@ def predict_latency(setting: str, repeats: int) -> list[dict[str, Any]]:
     return records
 
 
+def sampler_comparison(setting: str, starts: int, repeats: int) -> dict[str, Any]:
+    """One imagination step's latent draw, (starts, stoch, classes): ``jax.random.categorical``
+    (K Gumbels per latent, what the agent used before) against ``dists.sample_index`` (one
+    uniform per latent, inverse CDF), timed interleaved."""
+    from r2i_agent import distributions as dists
+
+    wm = get_preset("small-memory").override(**SIZES[setting]).world_model
+    logits = jax.random.normal(jax.random.key(0), (starts, wm.stoch, wm.classes), jnp.float32)
+    fns = {"categorical": jax.jit(lambda k, lg: jax.random.categorical(k, lg, -1)),
+           "inverse_cdf": jax.jit(dists.sample_index)}  # fmt: skip
+    keys = jax.random.split(jax.random.key(1), repeats + 1)
+    times: dict[str, list[float]] = {name: [] for name in fns}
+    for fn in fns.values():
+        jax.block_until_ready(fn(keys[0], logits))
+    for key in keys[1:]:
+        for name, fn in fns.items():
+            times[name].append(_timed(fn, key, logits)[0])
+    med = {name: statistics.median(t) for name, t in times.items()}
+    return {"setting": setting, "shape": list(logits.shape), "times_s": times,
+            "categorical_ms": 1e3 * med["categorical"], "inverse_cdf_ms": 1e3 * med["inverse_cdf"],
+            "categorical_over_inverse_cdf": med["categorical"] / med["inverse_cdf"]}  # fmt: skip
+
+
 # --------------------------------------------------------------------------- run
 
 
@@ -383,6 +406,9 @@ def run(mode: str, out_dir: str | os.PathLike[str], repeats: int | None = None) 
     result["records"] = records
     predict_setting = PLANS[mode][0][0]
     result["predict"] = predict_latency(predict_setting, 5 if tiny else 20)
+    starts = max(b * t for _, shapes in PLANS[mode] for b, t in shapes)
+    result["sampler"] = [sampler_comparison(setting, starts, 5 if tiny else 20)
+                         for setting in dict.fromkeys(s for s, _ in PLANS[mode])]  # fmt: skip
     result["configs"] = configs
     result["ratios"] = ratios(records)
     result["process_maxrss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -481,6 +507,12 @@ def markdown(result: dict[str, Any]) -> str:
     lines += ["", "| predict (R2I.predict) | n_envs | median ms |", "|---|---|---|"]
     for p in result["predict"]:
         lines.append(f"| {p['sequence_model']} | {p['n_envs']} | {p['median_ms']:.2f} |")
+    lines += ["", "| latent draw (one imagination step) | categorical ms | inverse CDF ms "
+              "| ratio |", "|---|---|---|---|"]  # fmt: skip
+    for q in result.get("sampler", []):
+        lines.append(f"| {q['setting']} {' x '.join(map(str, q['shape']))} | "
+                     f"{q['categorical_ms']:.1f} | {q['inverse_cdf_ms']:.1f} | "
+                     f"{q['categorical_over_inverse_cdf']:.1f} |")  # fmt: skip
     return "\n".join(lines)
 
 

@@ -57,7 +57,7 @@ def policy_sample(
     """Sample (or take the mode of) the actor's distribution given its raw outputs."""
     if spec.discrete:
         logits = dists.unimix_logits(raw, 0.01)
-        index = jnp.argmax(logits, -1) if deterministic else jax.random.categorical(key, logits)
+        index = jnp.argmax(logits, -1) if deterministic else dists.sample_index(key, logits)
         log_prob = jnp.take_along_axis(jax.nn.log_softmax(logits), index[..., None], -1)[..., 0]
         return PolicyOutput(index, log_prob, dists.categorical_entropy(logits))
     mean, std = dists.bounded_normal_params(*jnp.split(raw, 2, -1))

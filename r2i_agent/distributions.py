@@ -65,11 +65,33 @@ def unimix_logits(logits: jax.Array, unimix: float) -> jax.Array:
     return jnp.log(probs)
 
 
+CDF_MATMUL_MAX = 64  # up to this many classes the CDF is one matmul with a triangular matrix
+
+
+def sample_index(key: jax.Array, logits: jax.Array, probs: jax.Array | None = None) -> jax.Array:
+    """An index ~ softmax(logits) over the last axis, by inverting the CDF. (..., K) -> (...).
+
+    One uniform per distribution instead of ``jax.random.categorical``'s K Gumbels: on a CPU,
+    drawing the 4096 x 32 x 32 Gumbels of one imagination step costs ~12x the whole inverse.
+    Index j is chosen when cdf_{j-1} <= u·cdf_K < cdf_j, so p(j) = p_j exactly up to float32
+    rounding of the CDF (~1e-7, as for ``categorical``'s default "low" mode) and a class of
+    probability 0 is never chosen. ``probs`` is softmax(logits) when the caller has it.
+    """
+    probs = jax.nn.softmax(logits, -1) if probs is None else probs
+    classes = logits.shape[-1]
+    if classes <= CDF_MATMUL_MAX:
+        cdf = probs @ jnp.triu(jnp.ones((classes, classes), probs.dtype))
+    else:
+        cdf = jnp.cumsum(probs, -1)
+    u = jax.random.uniform(key, (*logits.shape[:-1], 1), probs.dtype) * cdf[..., -1:]
+    return jnp.minimum(jnp.sum(cdf <= u, -1), classes - 1)
+
+
 def sample_onehot(key: jax.Array, logits: jax.Array) -> jax.Array:
     """Straight-through one-hot sample: onehot + p - sg(p). (..., K) -> (..., K)."""
-    index = jax.random.categorical(key, logits, -1)
-    onehot = jax.nn.one_hot(index, logits.shape[-1], dtype=logits.dtype)
     probs = jax.nn.softmax(logits, -1)
+    index = sample_index(key, logits, sg(probs))
+    onehot = jax.nn.one_hot(index, logits.shape[-1], dtype=logits.dtype)
     return onehot + probs - sg(probs)
 
 

@@ -67,12 +67,19 @@ def test_records_schema(tiny_run):
         ("gru", 1),
         ("gru", 8),
     }
+    (sampler,) = data["sampler"]  # the tiny setting's 4 x 4 latents at B * T = 8 starts
+    assert sampler["setting"] == "tiny" and sampler["shape"] == [8, 4, 4]
+    assert sampler["categorical_ms"] > 0 and sampler["inverse_cdf_ms"] > 0
+    assert sampler["categorical_over_inverse_cdf"] == pytest.approx(
+        sampler["categorical_ms"] / sampler["inverse_cdf_ms"]
+    )
 
 
 def test_markdown_table(tiny_run):
     speed, _, result = tiny_run
     table = speed.markdown(result)
     assert "| tiny | 2 x 4 | s3m |" in table and "gru/s3m train" in table
+    assert "| tiny 8 x 4 x 4 |" in table
 
 
 def test_compile_total_never_negative():

@@ -198,6 +198,29 @@ def test_straight_through_forward_is_onehot_sample() -> None:
     np.testing.assert_allclose(mode, np.eye(5)[np.argmax(logits)], atol=1e-6)
 
 
+@pytest.mark.parametrize("classes", [5, dists.CDF_MATMUL_MAX, 100])
+def test_sample_index_frequencies_match_float64_softmax(classes: int) -> None:
+    """Inverse-CDF sampling (both CDF forms): per-row frequencies equal softmax(logits), a class
+    of probability 0 is never drawn, and the key alone fixes the draw."""
+    rng = np.random.default_rng(7)
+    logits = rng.normal(scale=1.5, size=(3, classes))
+    logits[1, 1] = -np.inf  # probability 0
+    logits[2, classes - 1] = -np.inf  # the last class, where the CDF ends
+    n = 60000
+    batch = jnp.asarray(np.broadcast_to(logits, (n, 3, classes)), jnp.float32)
+    index = np.asarray(dists.sample_index(jax.random.key(3), batch))
+    assert index.shape == (n, 3) and index.min() >= 0 and index.max() < classes
+    p = np_softmax(logits)
+    for row in range(3):
+        freq = np.bincount(index[:, row], minlength=classes) / n
+        tol = 5 * np.sqrt(p[row] * (1 - p[row]) / n) + 1e-12
+        np.testing.assert_array_less(np.abs(freq - p[row]), tol)
+    assert not np.any(index[:, 1] == 1) and not np.any(index[:, 2] == classes - 1)
+    again = np.asarray(dists.sample_index(jax.random.key(3), batch))
+    np.testing.assert_array_equal(again, index)
+    assert not np.array_equal(np.asarray(dists.sample_index(jax.random.key(4), batch)), index)
+
+
 @pytest.mark.parametrize("unimix", [0.0, 0.01])
 def test_straight_through_gradient_is_softmax_gradient(unimix: float) -> None:
     """Spec §3.3: d/dlogits sum(w * sample) = d/dlogits sum(w * probs) (straight-through).
