@@ -72,7 +72,7 @@ def sample_index(key: jax.Array, logits: jax.Array, probs: jax.Array | None = No
     """An index ~ softmax(logits) over the last axis, by inverting the CDF. (..., K) -> (...).
 
     One uniform per distribution instead of ``jax.random.categorical``'s K Gumbels: on a CPU,
-    drawing the 4096 x 32 x 32 Gumbels of one imagination step costs ~12x the whole inverse.
+    drawing the 4096 x 32 x 32 Gumbels of one imagination step costs ~10x the whole inverse.
     Index j is chosen when cdf_{j-1} <= u·cdf_K < cdf_j, so p(j) = p_j exactly up to float32
     rounding of the CDF (~1e-7, as for ``categorical``'s default "low" mode) and a class of
     probability 0 is never chosen. ``probs`` is softmax(logits) when the caller has it.
@@ -80,7 +80,8 @@ def sample_index(key: jax.Array, logits: jax.Array, probs: jax.Array | None = No
     probs = jax.nn.softmax(logits, -1) if probs is None else probs
     classes = logits.shape[-1]
     if classes <= CDF_MATMUL_MAX:
-        cdf = probs @ jnp.triu(jnp.ones((classes, classes), probs.dtype))
+        upper = jnp.triu(jnp.ones((classes, classes), probs.dtype))
+        cdf = jnp.matmul(probs, upper, precision=jax.lax.Precision.HIGHEST)  # no TF32 on GPUs
     else:
         cdf = jnp.cumsum(probs, -1)
     u = jax.random.uniform(key, (*logits.shape[:-1], 1), probs.dtype) * cdf[..., -1:]
