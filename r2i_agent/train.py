@@ -9,6 +9,7 @@ is what the ``R2I`` face drives.
 from __future__ import annotations
 
 import contextlib
+import copy
 from collections.abc import Callable
 from typing import Any
 
@@ -49,6 +50,11 @@ class Learner:
         self.key, init_key = jax.random.split(self.key)
         self.state = state if state is not None else self.agent.init(init_key)
         self.replay = SequenceReplay(config.buffer_size, self.n_envs, seed=seed)
+        # The prefill's uniform actions come from a private copy of the action space seeded
+        # here, so a run is reproducible from ``seed`` alone (the venv's own space may be
+        # unseeded, or shared with other code that draws from it).
+        self.random_space = copy.deepcopy(venv.action_space)
+        self.random_space.seed(seed)
         self.tracker = VecEpisodeTracker(self.n_envs)
         self.env_steps = 0  # vector steps x n_envs since the start of training
         self.train_steps = 0
@@ -84,7 +90,7 @@ class Learner:
         )  # fmt: skip
         action = np.asarray(action)
         if random:
-            env_action = np.stack([self.venv.action_space.sample() for _ in range(self.n_envs)])
+            env_action = np.stack([self.random_space.sample() for _ in range(self.n_envs)])
             action = from_env_action(self.agent.act_spec, env_action, self.n_envs)
             carry = {**carry, "action": action}
         self.carry = jax.tree.map(np.asarray, carry)

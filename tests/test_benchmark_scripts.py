@@ -155,32 +155,6 @@ def test_ppo_budget_must_be_whole_rollouts() -> None:
         common.check_plan([ppo], 5000, 2048)
 
 
-def test_core_curve_json_and_png(tmp_path: pathlib.Path) -> None:
-    """benchmarks/core_curve.py on a tiny budget: one evaluation per ``--every`` env steps."""
-    core_curve = _load("core_curve")
-    overrides = '{"batch_size": 2, "batch_length": 8, "learning_starts": 32, "train_ratio": 16}'
-    report = core_curve.main(
-        [
-            "r2i/MemoryLength-10-v0",
-            overrides,
-            "--steps",
-            "96",
-            "--every",
-            "48",
-            "--out",
-            str(tmp_path),
-        ]  # fmt: skip
-    )
-    assert [c["env_steps"] for c in report["curve"]] == [48, 96]
-    assert all(-1.0 <= c["mean_return"] <= 1.0 for c in report["curve"])
-    assert report["curve"][-1]["train_steps"] > 0
-    stem = "core_curve_MemoryLength-10-v0_batch_size-2_batch_length-8_learning_starts-32"
-    stem += "_train_ratio-16"
-    saved = json.loads((tmp_path / f"{stem}.json").read_text())
-    assert saved["command"].startswith("python benchmarks/core_curve.py r2i/MemoryLength-10-v0")
-    assert (tmp_path / f"{stem}.png").stat().st_size > 0
-
-
 def test_core_curve_repeat_previous_rule_matches_the_env() -> None:
     """The probe's rule, fed a real episode, names exactly the actions the env rewards."""
     core_curve = _load("core_curve")
@@ -203,15 +177,26 @@ def test_core_curve_repeat_previous_rule_matches_the_env() -> None:
     np.testing.assert_array_equal((np.asarray(actions) == correct[0, :40])[paid], right[paid])
 
 
-def test_core_curve_probe_records(tmp_path: pathlib.Path) -> None:
-    """--probe adds the world-model/actor split to every evaluation on RepeatPrevious."""
+def test_core_curve_json_png_and_probe_records(tmp_path: pathlib.Path) -> None:
+    """benchmarks/core_curve.py on a tiny budget: one evaluation per ``--every`` env steps, each
+    with the world-model/actor split of ``--probe``, and the JSON and PNG named by the overrides."""
     core_curve = _load("core_curve")
     overrides = '{"batch_size": 2, "batch_length": 8, "learning_starts": 64, "train_ratio": 16}'
-    args = ["r2i/RepeatPrevious-Easy-v0", overrides, "--steps", "64", "--every", "64"]
+    args = ["r2i/RepeatPrevious-Easy-v0", overrides, "--steps", "128", "--every", "64"]
     report = core_curve.main([*args, "--probe", "--out", str(tmp_path)])
-    (record,) = report["curve"]
+    assert [c["env_steps"] for c in report["curve"]] == [64, 128]
+    assert all(-1.0 <= c["mean_return"] <= 1.0 for c in report["curve"])
+    assert report["curve"][-1]["train_steps"] > 0
     names = ("policy_wm_agreement", "policy_accuracy", "wm_greedy_accuracy", "taken_accuracy",
              "policy_errors_on_neighbour_lag", "policy_errors_on_far_lag")  # fmt: skip
-    for name in names:
-        assert 0.0 <= record[name] <= 1.0, name
-    assert 0.15 < record["taken_accuracy"] < 0.35  # the prefill acts at random: 1 in 4
+    for record in report["curve"]:
+        for name in names:
+            assert 0.0 <= record[name] <= 1.0, name
+    # At the first evaluation the replay holds only the prefill, which acts at random: 1 in 4.
+    assert 0.15 < report["curve"][0]["taken_accuracy"] < 0.35
+    stem = "core_curve_RepeatPrevious-Easy-v0_batch_size-2_batch_length-8_learning_starts-64"
+    stem += "_train_ratio-16"
+    saved = json.loads((tmp_path / f"{stem}.json").read_text())
+    assert saved["command"].startswith("python benchmarks/core_curve.py r2i/RepeatPrevious-Easy")
+    assert saved["curve"] == report["curve"]
+    assert (tmp_path / f"{stem}.png").stat().st_size > 0
