@@ -327,6 +327,12 @@ def _cpu() -> R2IConfig:
     prior head only. With DreamerV3's loss the world model does not learn MemoryLength-10's
     XOR reward in the 1500-3000 updates tried; with these it does within 1500, and learns
     RepeatPrevious-Easy's ±1/48 rewards within 1000-1500 (not within 3000 unnormalised).
+
+    The actor-critic departs too: the policy reads (z, h, x) through 2 layers at lr 3e-4, and
+    imagines 3 steps instead of the paper's 15. With 15 steps and a 1-layer actor reading
+    (z, x) at lr 1e-4 (this preset's earlier settings) the policy trailed the world model's
+    own choice by 15-20 points on RepeatPrevious-Easy and stalled near a return of 0.55; with
+    these it reaches 0.89 after 20k env steps (benchmarks/README.md, "core_curve.py").
     """
     return R2IConfig(
         world_model=WorldModelConfig(
@@ -349,11 +355,12 @@ def _cpu() -> R2IConfig:
             model_lr=1e-3,
         ),
         actor_critic=ActorCriticConfig(
-            policy_features="hidden",
+            policy_features="full",
+            imag_horizon=3,
             imag_starts=256,
-            actor_layers=1,
+            actor_layers=2,
             actor_units=128,
-            actor_lr=1e-4,
+            actor_lr=3e-4,
             critic_lr=1e-4,
         ),
         batch_size=16,

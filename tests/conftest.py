@@ -1,10 +1,22 @@
 """Shared test settings: CPU JAX, fixed seeds, no network."""
 
+import atexit
 import os
+import shutil
+import tempfile
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
+
+# One XLA compilation cache per test session, in a fresh temporary directory removed at exit
+# (the command-line and example tests' subprocesses inherit it). XLA compiles are much of the
+# suite's time on 2 cores, and several tests build the same agent: the Atari smoke run reuses
+# the Memory Maze run's train step, for instance. JAX stores only compiles of 1 s or more.
+if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
+    _XLA_CACHE = tempfile.mkdtemp(prefix="r2i-tests-xla-cache-")
+    os.environ["JAX_COMPILATION_CACHE_DIR"] = _XLA_CACHE
+    atexit.register(shutil.rmtree, _XLA_CACHE, ignore_errors=True)
 
 import pytest  # noqa: E402
 
