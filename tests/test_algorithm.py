@@ -973,8 +973,8 @@ def test_image_observations_are_transposed_and_encoded_right() -> None:
 # --------------------------------------------------------------------------- learning quality
 
 # MemoryLength-10 with the "cpu" preset runs in the default suite (issues 3 and 4: the R2I
-# face drives the core ``Learner``); RepeatPrevious-Easy with the paper's small-memory preset
-# needs hours on a CPU and is marked slow.
+# face drives the core ``Learner``). RepeatPrevious-Easy is marked slow: with the cpu preset it
+# takes about 15 minutes on 2 CPU cores, with the paper's small-memory preset days.
 
 
 @pytest.mark.learning
@@ -986,6 +986,17 @@ def test_memory_length_10_cpu_preset_learns() -> None:
     mean, _ = evaluate_policy(
         model, make_vec_env("r2i/MemoryLength-10-v0", n_envs=1, seed=100), n_eval_episodes=100
     )
+    assert mean >= 0.9
+
+
+@pytest.mark.learning
+@pytest.mark.slow
+def test_repeat_previous_easy_cpu_preset_learns() -> None:
+    """R2I("RepeatPrevious-Easy", preset="cpu") reaches >= 0.9 over 100 evaluation episodes
+    after 30000 env steps (the core loop of tests/test_learning.py reached 0.91 at 20000)."""
+    model = R2I("RepeatPrevious-Easy", preset="cpu", seed=0)
+    model.learn(30_000)
+    mean, _ = evaluate_policy(model, make_vec_env(EASY_ID, n_envs=1, seed=100), n_eval_episodes=100)
     assert mean >= 0.9
 
 
