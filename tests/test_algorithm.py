@@ -974,7 +974,7 @@ def test_image_observations_are_transposed_and_encoded_right() -> None:
 
 # MemoryLength-10 with the "cpu" preset runs in the default suite (issues 3 and 4: the R2I
 # face drives the core ``Learner``). RepeatPrevious-Easy is marked slow: with the cpu preset it
-# takes about 15 minutes on 2 CPU cores, with the paper's small-memory preset days.
+# took 1401 s on 2 CPU cores shared with a CI run, with the paper's small-memory preset days.
 
 
 @pytest.mark.learning
