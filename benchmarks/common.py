@@ -29,9 +29,16 @@ import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import asdict, dataclass, field
-from typing import Any
+from typing import Any, TypeVar
 
 EVAL_SEED_OFFSET = 10_000
+T = TypeVar("T")
+
+
+class PlanError(ValueError):
+    """A run plan that cannot be carried out as asked (unknown task or agent, bad budget)."""
+
+
 """Evaluation envs are seeded ``EVAL_SEED_OFFSET + seed``, apart from the training env."""
 
 
@@ -222,7 +229,7 @@ def ppo_rollout(spec: AgentSpec) -> int:
 
 
 def check_plan(specs: Sequence[AgentSpec], budget: int, eval_every: int) -> None:
-    """Raise ``ValueError`` unless every RecurrentPPO chunk is a whole number of rollouts.
+    """Raise :class:`PlanError` unless every RecurrentPPO chunk is a whole number of rollouts.
 
     RecurrentPPO collects whole ``n_steps`` rollouts, so an evaluation point that is not a
     multiple of ``n_steps`` would give it more env steps than the other agents.
@@ -233,7 +240,7 @@ def check_plan(specs: Sequence[AgentSpec], budget: int, eval_every: int) -> None
         rollout = ppo_rollout(spec)
         bad = [p for p in checkpoints(budget, eval_every) if p % rollout]
         if bad:
-            raise ValueError(
+            raise PlanError(
                 f"RecurrentPPO collects {rollout}-step rollouts; evaluation points {bad} are not "
                 "multiples of it (choose --steps as a multiple of the evaluation interval "
                 f"{eval_every})."
@@ -383,6 +390,8 @@ def run_benchmark(
     extra: dict[str, Any] | None = None,
     eval_at_start: bool = False,
     adapt: Callable[[str, AgentSpec], AgentSpec] | None = None,
+    only_tasks: Sequence[str] | None = None,
+    only_agents: Sequence[str] | None = None,
 ) -> dict[str, Any]:
     """Run the agent benchmark ``name`` in ``mode``; write ``<out>/<name>.json`` and ``.png``.
 
@@ -394,6 +403,8 @@ def run_benchmark(
     :param extra: more header fields (before ``records``), such as a success rule.
     :param eval_at_start: evaluate before training too (an evaluation point at 0 steps).
     :param adapt: per env id, the spec to run (see :func:`run_grid`).
+    :param only_tasks: run only these of the mode's task names (``--tasks``).
+    :param only_agents: run only these of the agents (``--agents``).
     :return: the result written to the JSON.
     """
     out = pathlib.Path(out)
@@ -404,7 +415,8 @@ def run_benchmark(
     r2i = dict(plan["r2i"])
     if r2i_train_ratio is not None:
         r2i["train_ratio"] = float(r2i_train_ratio)
-    specs = agents(r2i, plan["ppo"])
+    tasks = select("task", list(plan["tasks"]), only_tasks, lambda t: t[0])
+    specs = select("agent", agents(r2i, plan["ppo"]), only_agents, lambda a: a.name)
     seed_list = list(range(seeds or plan["seeds"]))
     points = checkpoints(budget, plan["eval_every"])
     result: dict[str, Any] = {
@@ -423,7 +435,7 @@ def run_benchmark(
             "eval": "stable_baselines3 evaluate_policy, deterministic=True, fresh env seeded "
             f"{EVAL_SEED_OFFSET} + seed",
             "seeds": seed_list,
-            "tasks": [t for t, _ in plan["tasks"]],
+            "tasks": [t for t, _ in tasks],
         },
         "agents": [s.to_dict() for s in specs],
         **(extra or {}),
@@ -439,7 +451,7 @@ def run_benchmark(
         per_task = plan["episodes"]
         return per_task[task.rsplit("-", 1)[0]] if isinstance(per_task, dict) else per_task
 
-    records = run_grid(plan["tasks"], specs, seed_list, budget, plan["eval_every"],
+    records = run_grid(tasks, specs, seed_list, budget, plan["eval_every"],
                        episodes=episodes, finish=finish, save=save,
                        eval_at_start=eval_at_start, adapt=adapt)  # fmt: skip
     result["load_average_end"] = load_average()
@@ -448,13 +460,39 @@ def run_benchmark(
     return result
 
 
+def select(
+    kind: str, items: list[T], names: Sequence[str] | None, name: Callable[[T], str]
+) -> list[T]:
+    """The ``items`` whose ``name`` is in ``names`` (all of them if ``names`` is None), in order.
+
+    Raises :class:`PlanError` naming the unknown ones and the choices.
+    """
+    if names is None:
+        return items
+    known = [name(item) for item in items]
+    unknown = [n for n in names if n not in known]
+    if unknown or not names:
+        raise PlanError(f"unknown {kind} name(s) {unknown or list(names)}; this mode has: "
+                         f"{', '.join(known)}.")  # fmt: skip
+    return [item for item in items if name(item) in names]
+
+
+def comma_list(text: str) -> list[str]:
+    """``"a,b"`` -> ``["a", "b"]`` (an argparse type)."""
+    return [part.strip() for part in text.split(",") if part.strip()]
+
+
 def add_run_arguments(parser: argparse.ArgumentParser, train_ratio_default: str) -> None:
-    """Add ``--out``, ``--steps``, ``--seeds`` and ``--r2i-train-ratio`` (agent benchmarks)."""
+    """Add ``--out``, ``--steps``, ``--seeds``, ``--r2i-train-ratio``, ``--tasks`` and
+    ``--agents`` (agent benchmarks)."""
     parser.add_argument("--out", default=str(pathlib.Path(__file__).parent / "results"))
     parser.add_argument("--steps", type=int, default=None, help="env-step budget per run")
     parser.add_argument("--seeds", type=int, default=None, help="seeds 0 .. K-1")
     help = f"R2I replayed steps per env step ({train_ratio_default})"
     parser.add_argument("--r2i-train-ratio", type=float, default=None, help=help)
+    only = "comma-separated {} names: run only these of the mode's {}s"
+    parser.add_argument("--tasks", type=comma_list, help=only.format("task", "task"))
+    parser.add_argument("--agents", type=comma_list, help=only.format("agent", "agent"))
 
 
 def run_main(
@@ -468,11 +506,15 @@ def run_main(
     """Parse ``argv``, call ``run`` in the mode ``mode(args)`` picks, print its report.
 
     ``parser`` has the options of :func:`add_run_arguments`; ``run`` takes ``(mode, out, steps,
-    seeds, r2i_train_ratio, command)``. Returns the result.
+    seeds, r2i_train_ratio, command, only_tasks, only_agents)``. Returns the result.
     """
     args = parser.parse_args(argv)
     command = command_line(f"{name}.py", argv)
-    result = run(mode(args), args.out, args.steps, args.seeds, args.r2i_train_ratio, command)
+    try:
+        result = run(mode(args), args.out, args.steps, args.seeds, args.r2i_train_ratio, command,
+                     args.tasks, args.agents)  # fmt: skip
+    except PlanError as err:  # an unknown --tasks / --agents name, a budget PPO cannot keep
+        parser.error(str(err))
     print_report(result, markdown(result), args.out, name)
     return result
 

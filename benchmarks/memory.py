@@ -165,8 +165,13 @@ def run(
     seeds: int | None = None,
     r2i_train_ratio: float | None = None,
     command: str | None = None,
+    only_tasks: list[str] | None = None,
+    only_agents: list[str] | None = None,
 ) -> dict[str, Any]:
-    """Run ``mode`` ("quick", "full" or "tiny"), write memory.json + memory.png, return it."""
+    """Run ``mode`` ("quick", "full" or "tiny"), write memory.json + memory.png, return it.
+
+    ``only_tasks`` / ``only_agents`` restrict the mode's grid to those task / agent names.
+    """
     success_rule = {
         "MemoryLength": f"final mean evaluation return >= {MEMORY_THRESHOLD}",
         "DiscountingChain": f">= {BONUS_FRACTION:.0%} of final evaluation episodes return "
@@ -177,6 +182,7 @@ def run(
         command, extra={"success_rule": success_rule, "r2i_window": f"cover_episodes: "
         f"batch_length >= {COVER_EPISODES} episodes (power of two), same batch_size x "
         "batch_length"}, adapt=None if mode == "tiny" else cover_episodes,
+        only_tasks=only_tasks, only_agents=only_agents,
     )  # fmt: skip
 
 

@@ -88,11 +88,16 @@ def run(
     seeds: int | None = None,
     r2i_train_ratio: float | None = None,
     command: str | None = None,
+    only_tasks: list[str] | None = None,
+    only_agents: list[str] | None = None,
 ) -> dict[str, Any]:
-    """Run ``mode`` ("default", "quick", "full" or "tiny"), write popgym.json + .png."""
+    """Run ``mode`` ("default", "quick", "full" or "tiny"), write popgym.json + .png.
+
+    ``only_tasks`` / ``only_agents`` restrict the mode's grid to those task / agent names.
+    """
     return common.run_benchmark(
         "popgym", mode, MODES[mode], out, agents, finish, plot, steps, seeds, r2i_train_ratio,
-        command, eval_at_start=True,
+        command, eval_at_start=True, only_tasks=only_tasks, only_agents=only_agents,
     )  # fmt: skip
 
 

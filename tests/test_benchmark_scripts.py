@@ -151,8 +151,33 @@ def test_ppo_budget_must_be_whole_rollouts() -> None:
     assert common.checkpoints(5000, 2048) == [2048, 4096, 5000]
     ppo = common.AgentSpec("recurrent-ppo", "recurrent-ppo", {})
     common.check_plan([ppo], 4096, 2048)
-    with pytest.raises(ValueError, match="rollouts"):
+    with pytest.raises(common.PlanError, match="rollouts"):
         common.check_plan([ppo], 5000, 2048)
+
+
+def test_tasks_and_agents_flags_restrict_the_grid(
+    tmp_path: pathlib.Path, capsys: pytest.CaptureFixture[str]
+) -> None:
+    """``--tasks`` / ``--agents`` run a subset of a mode; unknown names stop before any run."""
+    memory = _load("memory")
+    result = memory.run("tiny", tmp_path, only_agents=["recurrent-ppo"])
+    assert [r["agent"] for r in result["records"]] == ["recurrent-ppo"]
+    assert [a["name"] for a in result["agents"]] == ["recurrent-ppo"]
+    assert result["budget"]["tasks"] == ["MemoryLength-10"]
+    items = ["a", "b", "c"]
+    assert memory.common.select("task", items, ["c", "a"], str) == ["a", "c"]
+    assert memory.common.select("task", items, None, str) == items
+    assert memory.common.comma_list(" MemoryLength-10, MemoryLength-30,") == [
+        "MemoryLength-10",
+        "MemoryLength-30",
+    ]
+    for flag, bad in (("--tasks", "MemoryLength-7"), ("--agents", "dqn")):
+        with pytest.raises(SystemExit) as exit_info:
+            memory.main(["--quick", flag, bad, "--out", str(tmp_path / "never")])
+        assert exit_info.value.code == 2
+        err = capsys.readouterr().err
+        assert bad in err and ("MemoryLength-10" in err if flag == "--tasks" else "r2i" in err)
+    assert not (tmp_path / "never" / "memory.json").exists()
 
 
 def test_core_curve_repeat_previous_rule_matches_the_env() -> None:
