@@ -460,6 +460,78 @@ def run_benchmark(
     return result
 
 
+def load_result(path: str | os.PathLike[str]) -> dict[str, Any]:
+    """A result JSON written by :func:`run_benchmark`; :class:`PlanError` if it is not one."""
+    try:
+        result = json.loads(pathlib.Path(path).read_text())
+        if not isinstance(result, dict) or not isinstance(result.get("records"), list):
+            raise ValueError("no 'records' list")
+        return result
+    except (OSError, ValueError) as err:
+        raise PlanError(f"cannot read benchmark result {str(path)!r}: {err}") from None
+
+
+RUN_FIELDS = ("command", "code", "started", "wall_s", "machine", "load_average_end")
+
+
+def merge_results(
+    name: str, parts: Sequence[dict[str, Any]], out: str | os.PathLike[str],
+    plot: Callable[[dict[str, Any], pathlib.Path], None],
+) -> dict[str, Any]:  # fmt: skip
+    """Combine runs of one plan (same mode and budget; other tasks, seeds or agents) into one.
+
+    An agent in several parts must have the same kwargs in each. Each part's run fields
+    (command, code, machine, wall time) go to ``merged_from``; the records are concatenated,
+    each (agent, task, seed) at most once. Writes ``<out>/<name>.json`` and ``.png``. Raises
+    :class:`PlanError` if the parts are not runs of one plan.
+    """
+    if len(parts) < 2:
+        raise PlanError("--merge needs at least two result files.")
+    first = parts[0]
+
+    def plan(result: dict[str, Any]) -> dict[str, Any]:
+        budget = {k: v for k, v in result["budget"].items() if k not in ("seeds", "tasks")}
+        return {"benchmark": result.get("benchmark"), "mode": result.get("mode"), **budget}
+
+    agents: dict[str, dict[str, Any]] = {}
+    for i, part in enumerate(parts):
+        mine, ref = plan(part), {**plan(first), "benchmark": name}
+        if mine != ref:
+            diff = ", ".join(k for k in {**ref, **mine} if mine.get(k) != ref.get(k))
+            raise PlanError(f"result {i} is not a run of the same {name} plan as the first "
+                            f"(they differ in: {diff}).")  # fmt: skip
+        for agent in part["agents"]:
+            if agents.setdefault(agent["name"], agent) != agent:
+                raise PlanError(f"agent {agent['name']!r} has other settings in result {i}.")
+    records, seen = [], set()
+    for part in parts:
+        for rec in part["records"]:
+            ident = (rec["agent"], rec["task"], rec["seed"])
+            if ident in seen:
+                raise PlanError(f"{ident} is in more than one of the merged results "
+                                "(a duplicate run).")  # fmt: skip
+            seen.add(ident)
+            records.append(rec)
+    tasks = list(dict.fromkeys(t for part in parts for t in part["budget"]["tasks"]))
+    seeds = sorted({s for part in parts for s in part["budget"]["seeds"]})
+    extra = {k: v for k, v in first.items() if k not in (*RUN_FIELDS, "budget", "records")}
+    result = {
+        **extra,
+        "command": " + ".join(part["command"] for part in parts),
+        "machine": first["machine"],
+        "merged_from": [{k: part.get(k) for k in RUN_FIELDS} for part in parts],
+        "wall_s": sum(part["wall_s"] for part in parts),
+        "budget": {**first["budget"], "tasks": tasks, "seeds": seeds},
+        "agents": list(agents.values()),
+        "records": records,
+    }
+    out = pathlib.Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    write_json(out / f"{name}.json", result)
+    plot(result, out / f"{name}.png")
+    return result
+
+
 def select(
     kind: str, items: list[T], names: Sequence[str] | None, name: Callable[[T], str]
 ) -> list[T]:
@@ -493,6 +565,8 @@ def add_run_arguments(parser: argparse.ArgumentParser, train_ratio_default: str)
     only = "comma-separated {} names: run only these of the mode's {}s"
     parser.add_argument("--tasks", type=comma_list, help=only.format("task", "task"))
     parser.add_argument("--agents", type=comma_list, help=only.format("agent", "agent"))
+    merge = "instead of running, combine earlier runs of one plan (other tasks or seeds)"
+    parser.add_argument("--merge", nargs="+", metavar="JSON", help=merge)
 
 
 def run_main(
@@ -502,8 +576,10 @@ def run_main(
     mode: Callable[[argparse.Namespace], str],
     run: Callable[..., dict[str, Any]],
     markdown: Callable[[dict[str, Any]], str],
+    plot: Callable[[dict[str, Any], pathlib.Path], None],
 ) -> dict[str, Any]:
-    """Parse ``argv``, call ``run`` in the mode ``mode(args)`` picks, print its report.
+    """Parse ``argv``, call ``run`` in the mode ``mode(args)`` picks (or, with ``--merge``,
+    :func:`merge_results`), print its report.
 
     ``parser`` has the options of :func:`add_run_arguments`; ``run`` takes ``(mode, out, steps,
     seeds, r2i_train_ratio, command, only_tasks, only_agents)``. Returns the result.
@@ -511,8 +587,12 @@ def run_main(
     args = parser.parse_args(argv)
     command = command_line(f"{name}.py", argv)
     try:
-        result = run(mode(args), args.out, args.steps, args.seeds, args.r2i_train_ratio, command,
-                     args.tasks, args.agents)  # fmt: skip
+        if args.merge:
+            parts = [load_result(path) for path in args.merge]
+            result = merge_results(name, parts, args.out, plot)
+        else:
+            result = run(mode(args), args.out, args.steps, args.seeds, args.r2i_train_ratio,
+                         command, args.tasks, args.agents)  # fmt: skip
     except PlanError as err:  # an unknown --tasks / --agents name, a budget PPO cannot keep
         parser.error(str(err))
     print_report(result, markdown(result), args.out, name)

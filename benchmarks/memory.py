@@ -228,8 +228,10 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
         else:
             ax.text(0.5, 0.5, "not run in this mode", ha="center", transform=ax.transAxes)
     m, b = result["machine"], result["budget"]
+    counts = sorted({len(r["returns"]) for r in rows}) or [0]
+    seeds = f"{counts[0]}" if len(counts) == 1 else f"{counts[0]}-{counts[-1]}"
     fig.suptitle(f"memory.py --{result['mode']}: {b['env_steps']} env steps, "
-                 f"{len(b['seeds'])} seed(s); {m['cpu_model']} ({m['cpu_count']} cores, shared)",
+                 f"{seeds} seed(s) per task; {m['cpu_model']} ({m['cpu_count']} cores, shared)",
                  fontsize=9)  # fmt: skip
     common.save_figure(fig, path)
 
@@ -255,13 +257,13 @@ def mode_of(args: argparse.Namespace) -> str:
     return "tiny" if args.tiny else "quick" if args.quick else "full"
 
 
-def main(argv: list[str] | None = None) -> None:
+def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="MemoryLength-10 and "
                         "DiscountingChain-10, 1 seed, 2048 steps: at most 5 minutes")  # fmt: skip
     parser.add_argument("--tiny", action="store_true", help="test-sized run (1 task)")
     common.add_run_arguments(parser, "default 8")
-    common.run_main("memory", parser, argv, mode_of, run, markdown)
+    return common.run_main("memory", parser, argv, mode_of, run, markdown, plot)
 
 
 if __name__ == "__main__":

@@ -172,14 +172,14 @@ def mode_of(args: argparse.Namespace) -> str:
     return next((m for m in ("quick", "full", "tiny") if getattr(args, m)), "default")
 
 
-def main(argv: list[str] | None = None) -> None:
+def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     size = parser.add_mutually_exclusive_group()
     size.add_argument("--quick", action="store_true", help="Easy, 1 seed, 2048 steps (<= 5 min)")
     size.add_argument("--full", action="store_true", help="all levels, paper preset (GPU)")
     size.add_argument("--tiny", action="store_true", help="test-sized run (1 task)")
     common.add_run_arguments(parser, "CPU default 8")
-    common.run_main("popgym", parser, argv, mode_of, run, markdown)
+    return common.run_main("popgym", parser, argv, mode_of, run, markdown, plot)
 
 
 if __name__ == "__main__":

@@ -92,6 +92,42 @@ def test_memory_json_png_and_table(memory_run: tuple[ModuleType, pathlib.Path, d
         assert f"| {agent} | MemoryLength-10 | " in table
 
 
+def test_memory_merge_combines_runs_of_one_plan(
+    memory_run: tuple[ModuleType, pathlib.Path, dict],
+    tmp_path: pathlib.Path,
+    capsys: pytest.CaptureFixture[str],
+) -> None:
+    """``--merge`` joins runs of one plan (here seed 0 and a copy relabelled seed 1) and refuses
+    duplicates, other budgets and files that are not results."""
+    memory, out, result = memory_run
+    other = json.loads(json.dumps(result))
+    other["budget"]["seeds"] = [1]
+    for rec in other["records"]:
+        rec["seed"] = 1
+    paths = {"a": out / "memory.json", "b": tmp_path / "b.json", "c": tmp_path / "c.json"}
+    paths["b"].write_text(json.dumps(other))
+    longer = json.loads(json.dumps(other))
+    longer["budget"]["env_steps"] *= 2
+    paths["c"].write_text(json.dumps(longer))
+    (tmp_path / "junk.json").write_text("{not json")
+    merged = memory.main(["--merge", str(paths["a"]), str(paths["b"]), "--out", str(tmp_path)])
+    saved = json.loads((tmp_path / "memory.json").read_text())
+    assert (tmp_path / "memory.png").stat().st_size > 0
+    assert saved["records"] == json.loads(json.dumps(merged["records"]))
+    assert [(r["agent"], r["seed"]) for r in saved["records"]] == [
+        (a, s) for s in (0, 1) for a in ("r2i", "dreamerv3-gru", "recurrent-ppo")
+    ]
+    assert saved["budget"]["seeds"] == [0, 1] and len(saved["merged_from"]) == 2
+    assert "| r2i | MemoryLength-10 | " in memory.markdown(merged)
+    bad = {"duplicate": ("a", "a"), "env_steps": ("a", "c"), "cannot read": ("a", "junk")}
+    for message, (x, y) in bad.items():
+        files = [str(paths.get(k, tmp_path / f"{k}.json")) for k in (x, y)]
+        with pytest.raises(SystemExit):
+            memory.main(["--merge", *files, "--out", str(tmp_path / "never")])
+        assert message in capsys.readouterr().err
+    assert not (tmp_path / "never").exists()
+
+
 def test_memory_r2i_windows_hold_whole_episodes() -> None:
     """Tasks longer than the cpu preset's 64-step window get a longer one, same steps per batch."""
     memory = _load("memory")
