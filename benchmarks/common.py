@@ -476,14 +476,15 @@ RUN_FIELDS = ("command", "code", "started", "wall_s", "machine", "load_average_e
 
 def merge_results(
     name: str, parts: Sequence[dict[str, Any]], out: str | os.PathLike[str],
-    plot: Callable[[dict[str, Any], pathlib.Path], None],
+    plot: Callable[[dict[str, Any], pathlib.Path], None], command: str | None = None,
 ) -> dict[str, Any]:  # fmt: skip
     """Combine runs of one plan (same mode and budget; other tasks, seeds or agents) into one.
 
     An agent in several parts must have the same kwargs in each. Each part's run fields
-    (command, code, machine, wall time) go to ``merged_from``; the records are concatenated,
-    each (agent, task, seed) at most once. Writes ``<out>/<name>.json`` and ``.png``. Raises
-    :class:`PlanError` if the parts are not runs of one plan.
+    (command, code, machine, wall time) go to ``merged_from``; the records, each (agent, task,
+    seed) at most once, are ordered by task (first seen first), agent and seed. Writes
+    ``<out>/<name>.json`` and ``.png``. Raises :class:`PlanError` if the parts are not runs of
+    one plan.
     """
     if len(parts) < 2:
         raise PlanError("--merge needs at least two result files.")
@@ -514,10 +515,13 @@ def merge_results(
             records.append(rec)
     tasks = list(dict.fromkeys(t for part in parts for t in part["budget"]["tasks"]))
     seeds = sorted({s for part in parts for s in part["budget"]["seeds"]})
+    order = {name: i for i, name in enumerate(agents)}
+    records.sort(key=lambda r: (tasks.index(r["task"]), order[r["agent"]], r["seed"]))
     extra = {k: v for k, v in first.items() if k not in (*RUN_FIELDS, "budget", "records")}
     result = {
         **extra,
         "command": " + ".join(part["command"] for part in parts),
+        "merge_command": command,
         "machine": first["machine"],
         "merged_from": [{k: part.get(k) for k in RUN_FIELDS} for part in parts],
         "wall_s": sum(part["wall_s"] for part in parts),
@@ -589,7 +593,7 @@ def run_main(
     try:
         if args.merge:
             parts = [load_result(path) for path in args.merge]
-            result = merge_results(name, parts, args.out, plot)
+            result = merge_results(name, parts, args.out, plot, command)
         else:
             result = run(mode(args), args.out, args.steps, args.seeds, args.r2i_train_ratio,
                          command, args.tasks, args.agents)  # fmt: skip

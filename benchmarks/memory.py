@@ -226,11 +226,11 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
         if ax.lines:
             ax.legend(fontsize=8)
         else:
-            ax.text(0.5, 0.5, "not run in this mode", ha="center", transform=ax.transAxes)
+            ax.text(0.5, 0.5, "not run", ha="center", transform=ax.transAxes)
     m, b = result["machine"], result["budget"]
     counts = sorted({len(r["returns"]) for r in rows}) or [0]
     seeds = f"{counts[0]}" if len(counts) == 1 else f"{counts[0]}-{counts[-1]}"
-    fig.suptitle(f"memory.py --{result['mode']}: {b['env_steps']} env steps, "
+    fig.suptitle(f"memory.py ({result['mode']} mode): {b['env_steps']} env steps, "
                  f"{seeds} seed(s) per task; {m['cpu_model']} ({m['cpu_count']} cores, shared)",
                  fontsize=9)  # fmt: skip
     common.save_figure(fig, path)

@@ -118,6 +118,7 @@ def test_memory_merge_combines_runs_of_one_plan(
         (a, s) for s in (0, 1) for a in ("r2i", "dreamerv3-gru", "recurrent-ppo")
     ]
     assert saved["budget"]["seeds"] == [0, 1] and len(saved["merged_from"]) == 2
+    assert saved["merge_command"].startswith("python benchmarks/memory.py --merge ")
     assert "| r2i | MemoryLength-10 | " in memory.markdown(merged)
     bad = {"duplicate": ("a", "a"), "env_steps": ("a", "c"), "cannot read": ("a", "junk")}
     for message, (x, y) in bad.items():
