@@ -32,14 +32,12 @@ from dataclasses import asdict, dataclass, field
 from typing import Any, TypeVar
 
 EVAL_SEED_OFFSET = 10_000
+"""Evaluation envs are seeded ``EVAL_SEED_OFFSET + seed``, apart from the training env."""
 T = TypeVar("T")
 
 
 class PlanError(ValueError):
     """A run plan that cannot be carried out as asked (unknown task or agent, bad budget)."""
-
-
-"""Evaluation envs are seeded ``EVAL_SEED_OFFSET + seed``, apart from the training env."""
 
 
 # --------------------------------------------------------------------------- machine
@@ -464,8 +462,9 @@ def load_result(path: str | os.PathLike[str]) -> dict[str, Any]:
     """A result JSON written by :func:`run_benchmark`; :class:`PlanError` if it is not one."""
     try:
         result = json.loads(pathlib.Path(path).read_text())
-        if not isinstance(result, dict) or not isinstance(result.get("records"), list):
-            raise ValueError("no 'records' list")
+        keys = ("benchmark", "budget", "agents", "records")
+        if not isinstance(result, dict) or any(key not in result for key in keys):
+            raise ValueError(f"not a benchmark result (it needs the keys {', '.join(keys)})")
         return result
     except (OSError, ValueError) as err:
         raise PlanError(f"cannot read benchmark result {str(path)!r}: {err}") from None
@@ -515,8 +514,8 @@ def merge_results(
             records.append(rec)
     tasks = list(dict.fromkeys(t for part in parts for t in part["budget"]["tasks"]))
     seeds = sorted({s for part in parts for s in part["budget"]["seeds"]})
-    order = {name: i for i, name in enumerate(agents)}
-    records.sort(key=lambda r: (tasks.index(r["task"]), order[r["agent"]], r["seed"]))
+    rank = {agent_name: i for i, agent_name in enumerate(agents)}
+    records.sort(key=lambda r: (tasks.index(r["task"]), rank[r["agent"]], r["seed"]))
     extra = {k: v for k, v in first.items() if k not in (*RUN_FIELDS, "budget", "records")}
     result = {
         **extra,

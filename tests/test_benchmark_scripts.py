@@ -110,17 +110,19 @@ def test_memory_merge_combines_runs_of_one_plan(
     longer["budget"]["env_steps"] *= 2
     paths["c"].write_text(json.dumps(longer))
     (tmp_path / "junk.json").write_text("{not json")
+    (tmp_path / "foreign.json").write_text('{"records": []}')
     merged = memory.main(["--merge", str(paths["a"]), str(paths["b"]), "--out", str(tmp_path)])
     saved = json.loads((tmp_path / "memory.json").read_text())
     assert (tmp_path / "memory.png").stat().st_size > 0
     assert saved["records"] == json.loads(json.dumps(merged["records"]))
     assert [(r["agent"], r["seed"]) for r in saved["records"]] == [
-        (a, s) for s in (0, 1) for a in ("r2i", "dreamerv3-gru", "recurrent-ppo")
-    ]
+        (a, s) for a in ("r2i", "dreamerv3-gru", "recurrent-ppo") for s in (0, 1)
+    ]  # by task, agent, seed
     assert saved["budget"]["seeds"] == [0, 1] and len(saved["merged_from"]) == 2
     assert saved["merge_command"].startswith("python benchmarks/memory.py --merge ")
     assert "| r2i | MemoryLength-10 | " in memory.markdown(merged)
-    bad = {"duplicate": ("a", "a"), "env_steps": ("a", "c"), "cannot read": ("a", "junk")}
+    bad = {"duplicate": ("a", "a"), "env_steps": ("a", "c"), "cannot read": ("a", "junk"),
+           "not a benchmark result": ("foreign", "a")}  # fmt: skip
     for message, (x, y) in bad.items():
         files = [str(paths.get(k, tmp_path / f"{k}.json")) for k in (x, y)]
         with pytest.raises(SystemExit):
