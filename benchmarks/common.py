@@ -405,16 +405,16 @@ def run_benchmark(
     :param only_agents: run only these of the agents (``--agents``).
     :return: the result written to the JSON.
     """
-    out = pathlib.Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    torch_threads = limit_torch_threads(1)
     budget = int(steps or plan["steps"])
     r2i = dict(plan["r2i"])
     if r2i_train_ratio is not None:
         r2i["train_ratio"] = float(r2i_train_ratio)
     tasks = select("task", list(plan["tasks"]), only_tasks, lambda t: t[0])
     specs = select("agent", agents(r2i, plan["ppo"]), only_agents, lambda a: a.name)
+    out = pathlib.Path(out)  # only once the plan's names are known good
+    out.mkdir(parents=True, exist_ok=True)
+    torch_threads = limit_torch_threads(1)
     seed_list = list(range(seeds or plan["seeds"]))
     points = checkpoints(budget, plan["eval_every"])
     result: dict[str, Any] = {

@@ -216,7 +216,7 @@ def test_tasks_and_agents_flags_restrict_the_grid(
         assert exit_info.value.code == 2
         err = capsys.readouterr().err
         assert bad in err and ("MemoryLength-10" in err if flag == "--tasks" else "r2i" in err)
-    assert not (tmp_path / "never" / "memory.json").exists()
+    assert not (tmp_path / "never").exists()
 
 
 def test_core_curve_repeat_previous_rule_matches_the_env() -> None:
