@@ -253,6 +253,7 @@ def run_agent(
     eval_every: int,
     n_episodes: int,
     eval_at_start: bool = False,
+    on_eval: Callable[[dict[str, Any]], None] | None = None,
 ) -> dict[str, Any]:
     """Train ``spec`` on ``env_id`` for ``budget`` env steps, evaluating along the way.
 
@@ -261,6 +262,8 @@ def run_agent(
     rollouts, so for it every chunk must be a multiple of ``n_steps`` (checked), which keeps
     the env-step count the same for every agent.
 
+    :param on_eval: called after every evaluation with the record so far (``partial``
+        true until the budget is spent), so that a stopped run keeps its curve.
     :return: ``env_steps`` (the model's real ``num_timesteps``), ``final_return`` (the last
         evaluation's mean), ``curve`` (one point per evaluation), ``wall_s`` (build, training
         and evaluation), ``train_s``, ``eval_s``.
@@ -281,6 +284,28 @@ def run_agent(
         eval_s += time.perf_counter() - t
         curve.append({"env_steps": int(model.num_timesteps),
                       "elapsed_s": time.perf_counter() - t_start, **ev})  # fmt: skip
+        if on_eval is not None:
+            on_eval({**record(), "partial": int(model.num_timesteps) < budget})
+
+    def record() -> dict[str, Any]:
+        return {
+            "agent": spec.name,
+            "algo": spec.algo,
+            "env_id": env_id,
+            "seed": seed,
+            "env_steps": int(model.num_timesteps),
+            "final_return": curve[-1]["mean_return"],
+            "wall_s": time.perf_counter() - t_start,
+            "build_s": build_s,
+            "train_s": train_s,
+            "eval_s": eval_s,
+            "n_updates": int(
+                getattr(model, "_n_updates", 0)
+            ),  # gradient steps (SB3 counter; R2I: WM + actor + critic)
+            "eval_episodes": n_episodes,
+            "one_hot_observations": one_hot,
+            "curve": list(curve),
+        }
 
     if eval_at_start:
         record_eval()
@@ -291,25 +316,8 @@ def run_agent(
         train_s += time.perf_counter() - t
         done = point
         record_eval()
-    env_steps = int(model.num_timesteps)
-    n_updates = int(getattr(model, "_n_updates", 0))
     model.env.close()
-    return {
-        "agent": spec.name,
-        "algo": spec.algo,
-        "env_id": env_id,
-        "seed": seed,
-        "env_steps": env_steps,
-        "final_return": curve[-1]["mean_return"],
-        "wall_s": time.perf_counter() - t_start,
-        "build_s": build_s,
-        "train_s": train_s,
-        "eval_s": eval_s,
-        "n_updates": n_updates,  # gradient steps (SB3 counter; R2I: WM + actor + critic)
-        "eval_episodes": n_episodes,
-        "one_hot_observations": one_hot,
-        "curve": curve,
-    }
+    return record()
 
 
 def run_grid(
@@ -331,6 +339,9 @@ def run_grid(
     :param save: called with all records so far after every run (partial results survive).
     :param adapt: the spec to run on an env id (default: the spec as given); each record keeps
         the ``kwargs`` it ran with.
+
+    ``save`` also runs after every evaluation, with the run in progress as its last record
+    (``partial: true``), so a stopped benchmark keeps every curve point it measured.
     """
     check_plan(agents, budget, eval_every)
     records: list[dict[str, Any]] = []
@@ -339,8 +350,15 @@ def run_grid(
         for base in agents:
             spec = adapt(env_id, base) if adapt else base
             for seed in seeds:
+
+                def on_eval(
+                    partial: dict[str, Any], task: str = task, spec: AgentSpec = spec
+                ) -> None:
+                    kwargs = dict(spec.kwargs)
+                    save([*records, finish({"task": task, **partial, "kwargs": kwargs})])
+
                 rec = run_agent(spec, env_id, seed, budget, eval_every, episodes(task),
-                                eval_at_start)  # fmt: skip
+                                eval_at_start, on_eval)  # fmt: skip
                 rec = finish({"task": task, **rec, "kwargs": dict(spec.kwargs)})
                 rec["load_average_after"] = load_average()
                 records.append(rec)

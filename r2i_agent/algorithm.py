@@ -27,6 +27,7 @@ import pathlib
 import sys
 import tempfile
 import time
+import warnings
 import zipfile
 from collections.abc import Iterable, Mapping
 from typing import Any, ClassVar, TypeVar
@@ -54,10 +55,12 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor, is_vecenv_wrapp
 from stable_baselines3.common.vec_env import unwrap_vec_normalize as sb3_unwrap_vec_normalize
 from stable_baselines3.common.vec_env.patch_gym import _convert_space
 
+from r2i_agent import budget
 from r2i_agent.agent import Agent, TrainState
 from r2i_agent.config import PRESETS, R2IConfig, field_names, get_preset
 from r2i_agent.envs import resolve_env_id
 from r2i_agent.replay import SequenceReplay
+from r2i_agent.runtime import enable_compilation_cache
 from r2i_agent.spaces import action_spec, obs_spec, to_env_action
 from r2i_agent.train import Learner, obs_to_dict
 
@@ -107,6 +110,8 @@ _OWN_KWARGS = (
 )
 
 _cpu_note_shown = False
+# Measured on this project's 2-core CPU (benchmarks/speed.py records the compile times).
+_COMPILE_HINT = "about 40 s for the cpu preset and 1-2 min for the paper presets on 2 CPU cores"
 
 
 # --------------------------------------------------------------------------- policy aliases
@@ -619,7 +624,11 @@ class R2I(BaseAlgorithm):
                 preset = default_preset(venv.observation_space, venv.action_space)
         elif preset not in PRESETS:
             raise ValueError(f"Unknown preset {preset!r}. Available presets: {', '.join(PRESETS)}.")
-        return get_preset(preset).override(**overrides)
+        config = get_preset(preset).override(**overrides)
+        if venv is not None and "batch_length" not in overrides:
+            # Presets with window_episodes (the cpu preset) replay whole episodes.
+            config = config.fit_window(budget.episode_steps(venv))
+        return config
 
     @staticmethod
     def _wrap_env(env: GymEnv, verbose: int = 0, monitor_wrapper: bool = True) -> VecEnv:
@@ -660,6 +669,7 @@ class R2I(BaseAlgorithm):
                 "buffer_size or lower batch_length."
             )
         self.set_random_seed(self.seed)
+        enable_compilation_cache()
         self._jax_device = _jax_device(self._device_request)
         if self.verbose >= 1:
             print(f"R2I runs JAX on {self._jax_device}.")
@@ -819,12 +829,12 @@ class R2I(BaseAlgorithm):
     # ------------------------------------------------------------------ learn
     def learn(
         self: SelfR2I,
-        total_timesteps: int,
+        total_timesteps: int | None = None,
         callback: MaybeCallback = None,
         log_interval: int | None = 4,
         tb_log_name: str = "R2I",
         reset_num_timesteps: bool = True,
-        progress_bar: bool = False,
+        progress_bar: bool | None = None,
     ) -> SelfR2I:
         """Collect experience and train (paper Algorithm 1), with SB3's callbacks and logger.
 
@@ -835,15 +845,23 @@ class R2I(BaseAlgorithm):
         run of vector steps between two training phases.
 
         :param total_timesteps: env steps to collect (a lower bound: collection runs in
-            multiples of ``n_envs``).
+            multiples of ``n_envs``). ``None``: :attr:`default_budget`, the budget measured
+            for this task and preset or the paper's for the env's suite
+            (:func:`r2i_agent.budget.default_budget`), with a progress bar.
         :param callback: an SB3 callback, a list of them, or a function ``(locals, globals)``.
         :param log_interval: dump the logger every this many finished episodes (``None``:
             never; use e.g. ``LogEveryNTimesteps``).
         :param tb_log_name: the TensorBoard run name.
         :param reset_num_timesteps: start ``num_timesteps`` and the env afresh; ``False``
             continues both (e.g. after ``load``).
-        :param progress_bar: show SB3's progress bar (tqdm and rich).
+        :param progress_bar: show SB3's progress bar (tqdm and rich); ``None`` (default): only
+            when ``total_timesteps`` is ``None``.
         :return: this model.
+
+        Unless ``verbose=0``, the call prints an estimate of its remaining wall time once its
+        first train steps are timed (:class:`r2i_agent.budget.LearnClock`), and announces the
+        train step's one-off compile. A paper preset on a CPU whose estimate exceeds an hour
+        also warns (``UserWarning``), whatever ``verbose`` is.
         """
         if self.env is None:
             raise ValueError(
@@ -851,10 +869,26 @@ class R2I(BaseAlgorithm):
                 "R2I.load(path, env=...) or call model.set_env(env)."
             )
         learner = self.learner
+        if total_timesteps is None:
+            total_timesteps = self.default_budget
+            if self.verbose >= 1:
+                print(f"R2I: training for {total_timesteps:,} env steps ({self._budget_source}).")
+            if progress_bar is None:
+                progress_bar = True
+        elif not isinstance(total_timesteps, int | np.integer) or total_timesteps < 0:
+            raise TypeError(
+                f"total_timesteps must be a non-negative int or None, got {total_timesteps!r}."
+            )
+        progress_bar = bool(progress_bar)
         previous_obs = self._last_obs
         total_timesteps, callback = self._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
+        cfg = self.config
+        clock = budget.LearnClock(
+            self.n_envs, cfg.train_ratio / (cfg.batch_size * cfg.batch_length)
+        )
+        estimated = False
         if learner.obs is None or self._last_obs is not previous_obs:
             learner.reset(obs=self._last_obs)  # SB3 just reset the env: start from that obs
         callback.on_training_start(locals(), globals())
@@ -863,7 +897,9 @@ class R2I(BaseAlgorithm):
             callback.on_rollout_start()
             gradient_steps = 0
             while self.num_timesteps < total_timesteps:
+                tick = budget.now()
                 new_obs, rewards, dones, infos = learner.env_step(random=learner.prefilling)
+                clock.acted(budget.now() - tick)
                 actions = to_env_action(self._agent.act_spec, learner.carry["action"])
                 dones = np.asarray(dones).astype(bool)
                 self.num_timesteps += self.n_envs
@@ -885,9 +921,75 @@ class R2I(BaseAlgorithm):
             self._last_obs, self._last_episode_starts = learner.obs, learner.episode_start
             callback.on_rollout_end()
             if continue_training and gradient_steps:
-                self.train(gradient_steps)
+                self._timed_train(gradient_steps, clock, progress_bar)
+                if not estimated and clock.ready():
+                    estimated = True
+                    self._report_estimate(clock, total_timesteps - self.num_timesteps)
         callback.on_training_end()
         return self
+
+    @property
+    def default_budget(self) -> int:
+        """Env steps ``learn()`` runs for without ``total_timesteps``: measured for this task
+        and preset where that was done, else the paper's budget for the env's suite
+        (:func:`r2i_agent.budget.default_budget`, which documents the sources).
+
+        :raises ValueError: for an env outside the bundled, Atari, DMC and Memory Maze suites.
+        """
+        return self._default_budget()[0]
+
+    @property
+    def _budget_source(self) -> str:
+        return self._default_budget()[1]
+
+    def _default_budget(self) -> tuple[int, str]:
+        env_id = None
+        if self.env is not None:
+            with contextlib.suppress(AttributeError, NotImplementedError, IndexError):
+                spec = self.env.get_attr("spec")[0]
+                env_id = getattr(spec, "id", None)
+        return budget.default_budget(env_id, self.preset)
+
+    def _timed_train(self, gradient_steps: int, clock: budget.LearnClock, announce: bool) -> None:
+        """``train``, timed for the estimate; the process's first (compiling) step is not."""
+        agent = self._agent
+        compiled = getattr(agent, "train_step_compiled", False)
+        if not compiled and (self.verbose >= 1 or announce):
+            print(
+                f"R2I: compiling the train step (once per process and config; "
+                f"{_COMPILE_HINT}; later runs load it from the XLA cache)...",
+                flush=True,
+            )
+        tick = budget.now()
+        if compiled:
+            self.train(gradient_steps)
+            clock.trained(budget.now() - tick, gradient_steps)
+            return
+        self.train(1)
+        agent.train_step_compiled = True
+        if self.verbose >= 1 or announce:
+            print(f"R2I: train step compiled and run in {budget.now() - tick:.1f} s.", flush=True)
+        if gradient_steps > 1:
+            tick = budget.now()
+            self.train(gradient_steps - 1)
+            clock.trained(budget.now() - tick, gradient_steps - 1)
+
+    def _report_estimate(self, clock: budget.LearnClock, env_steps_left: int) -> None:
+        """Print the time left (verbose >= 1); warn when a paper preset on a CPU needs > 1 h."""
+        text = clock.summary(env_steps_left)
+        if self.verbose >= 1:
+            print(f"R2I: {text}.", flush=True)
+        if (
+            self.preset != "cpu"
+            and self._jax_device.platform == "cpu"
+            and clock.remaining_s(env_steps_left) > 3600
+        ):
+            warnings.warn(
+                f"R2I preset {self.preset!r} is the paper's, sized for a GPU, and JAX runs on a "
+                f"CPU here: {text}. On a CPU use preset='cpu' (R2I(env, preset='cpu')).",
+                UserWarning,
+                stacklevel=3,
+            )
 
     def train(self, gradient_steps: int) -> None:
         """Run ``gradient_steps`` jitted train steps (world model, then actor and critic) on

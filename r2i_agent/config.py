@@ -108,6 +108,10 @@ class R2IConfig:
     train_ratio: float = 64.0  # replayed steps per env step
     buffer_size: int = 10_000_000  # FIFO capacity in env steps
     learning_starts: int = 0  # random-policy prefill in env steps; 0 means batch_size*batch_length
+    # > 0: the face sizes batch_length from the env's longest episode E (``fit_window``): the
+    # smallest power of two >= window_episodes * E (and >= batch_length), with batch_size
+    # shrunk to keep batch_size * batch_length, so every replayed window holds a whole episode.
+    window_episodes: int = 0
     preset: str = "small-memory"
 
     def __post_init__(self) -> None:
@@ -117,6 +121,7 @@ class R2IConfig:
             "train_ratio": self.train_ratio > 0,
             "buffer_size": self.buffer_size >= self.batch_length,
             "learning_starts": self.learning_starts >= 0,
+            "window_episodes": self.window_episodes >= 0,
         }
         for name, ok in checks.items():
             if not ok:
@@ -181,6 +186,27 @@ class R2IConfig:
     def prefill(self) -> int:
         """Env steps collected with a random policy before training starts."""
         return self.learning_starts or self.batch_size * self.batch_length
+
+    def fit_window(self, episode_steps: int | None) -> R2IConfig:
+        """Replay windows that hold a whole episode of an env whose episodes last at most
+        ``episode_steps`` (``window_episodes`` > 0; otherwise, or when it is unknown, ``self``).
+
+        A window of ``2E`` steps at any offset contains one whole episode of at most E steps,
+        so the cue and the step that needs it share a training sequence (paper §3.1: the S3M
+        trains on whole replayed sequences). ``batch_size`` shrinks to keep the replayed steps
+        per batch, and so the gradient steps per env step at a given ``train_ratio``; it never
+        goes below 1, so beyond that windows get longer alone.
+        """
+        if self.window_episodes <= 0 or not episode_steps or episode_steps <= 0:
+            return self
+        need = self.window_episodes * int(episode_steps)
+        if need <= self.batch_length:
+            return self
+        window = 1 << (need - 1).bit_length()
+        size = max(1, self.batch_size * self.batch_length // window)
+        return self.override(
+            batch_length=window, batch_size=size, buffer_size=max(self.buffer_size, window)
+        )
 
     def override(self, **overrides: Any) -> R2IConfig:
         """Return a copy with any nested field replaced by its (unique) name."""
@@ -333,6 +359,11 @@ def _cpu() -> R2IConfig:
     (z, x) at lr 1e-4 (this preset's earlier settings) the policy trailed the world model's
     own choice by 15-20 points on RepeatPrevious-Easy and stalled near a return of 0.55; with
     these it reaches 0.89 after 20k env steps (benchmarks/README.md, "core_curve.py").
+
+    Its 16 x 64 windows are a floor: with ``window_episodes=2`` the face lengthens them to hold
+    two of the env's longest episodes (``R2IConfig.fit_window``: 512 x 2 for RepeatPrevious-
+    Hard's 155 steps and MemoryLength-200's 201, 256 x 4 for RepeatPrevious-Medium's 103), so
+    a long-memory task's cue and recall share a window, at the same replayed steps per env step.
     """
     return R2IConfig(
         world_model=WorldModelConfig(
@@ -368,6 +399,7 @@ def _cpu() -> R2IConfig:
         train_ratio=256,
         buffer_size=200_000,
         learning_starts=1024,
+        window_episodes=2,
         preset="cpu",
     )
 

@@ -38,6 +38,7 @@ class DiscountingChain(BsuiteChainEnv):
 
     def __init__(self, mapping_seed: int | None = None, render_mode: str | None = None) -> None:
         super().__init__(render_mode=render_mode)
+        self.max_episode_steps = EPISODE_LEN  # every episode: 100 steps
         n_chains = len(REWARD_TIMESTEPS)
         if mapping_seed is None:
             bonus = int(np.random.default_rng().integers(n_chains))

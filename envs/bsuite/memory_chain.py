@@ -67,6 +67,7 @@ class MemoryChain(BsuiteChainEnv):
         super().__init__(render_mode=render_mode)
         self.memory_length = _check_positive_int("memory_length", memory_length)
         self.num_bits = _check_positive_int("num_bits", num_bits)
+        self.max_episode_steps = self.memory_length + 1  # every episode: L + 1 steps
         self.observation_space = spaces.Box(-np.inf, np.inf, (self.num_bits + 2,), np.float32)
         self.action_space = spaces.Discrete(2)
         self._t = 0

@@ -39,6 +39,7 @@ class Battleship(gym.Env):
         self.ship_sizes = tuple(int(s) for s in ship_sizes)
         self.needed_hits = sum(self.ship_sizes)
         self.max_episode_length = self.board_size**2
+        self.max_episode_steps = self.max_episode_length  # the longest an episode runs
         if self.needed_hits >= self.max_episode_length:
             raise ValueError("The ships must leave at least one empty cell.")
         self.hit_reward = 1.0 / self.needed_hits

@@ -38,6 +38,7 @@ class _PartialCartPole(CartPoleEnv):
             raise ValueError(f"Unsupported render_mode {render_mode!r}.")
         super().__init__(render_mode=render_mode)
         self.max_episode_length = int(max_episode_length)
+        self.max_episode_steps = self.max_episode_length  # the longest an episode runs
         self.state_space = self.observation_space
         full_high = self.observation_space.high
         high = full_high[list(self._kept)]

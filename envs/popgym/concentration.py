@@ -56,6 +56,11 @@ class Concentration(CardEnv[np.ndarray]):
         self._steps = 0
         self._last_obs = self._observe()
 
+    @property
+    def max_episode_steps(self) -> int:
+        """The longest an episode runs: ``episode_length`` flips, then ``truncated``."""
+        return self.episode_length
+
     def _start_episode(self) -> ResetResult[np.ndarray]:
         self._face_up[:] = False
         self._in_play = []

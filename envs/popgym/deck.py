@@ -156,6 +156,11 @@ class CardEnv(gym.Env[ObsT, np.int64], Generic[ObsT]):
             raise RuntimeError(f"{type(self).__name__}.render called before reset().")
         return grid_to_rgb(self._render_grid())
 
+    @property
+    def max_episode_steps(self) -> int:
+        """The longest an episode runs: ``N - 1`` moves for N cards (most card tasks)."""
+        return self.deck.num_cards - 1
+
     def _start_episode(self) -> ResetResult[ObsT]:
         """Deal from the freshly shuffled deck; return the reset observation and info."""
         raise NotImplementedError

@@ -121,6 +121,7 @@ class _Labyrinth(gym.Env):
         self.render_mode = render_mode
         self.maze_dims = dims
         self.max_episode_length = int(episode_length)
+        self.max_episode_steps = self.max_episode_length - 1  # truncated at step L - 1
         self.neg_reward = -1.0 / self.max_episode_length
         self.observation_space = gym.spaces.MultiDiscrete(np.full(10, 5, dtype=np.int32))
         self.action_space = gym.spaces.Discrete(4)

@@ -40,6 +40,7 @@ class MineSweeper(gym.Env):
         self.dims = (rows, cols)
         self.num_mines = int(num_mines)
         self.max_episode_length = rows * cols - self.num_mines
+        self.max_episode_steps = self.max_episode_length  # the longest an episode runs
         self.success_reward = 1.0 / self.max_episode_length
         self.fail_reward = -0.5 - self.success_reward
         self.repeat_reward = -0.5 / (self.max_episode_length - 2)

@@ -35,6 +35,7 @@ class MultiarmedBandit(gym.Env):
         self.render_mode = render_mode
         self.num_bandits = int(num_bandits)
         self.max_episode_length = int(episode_length)
+        self.max_episode_steps = self.max_episode_length  # the longest an episode runs
         self.observation_space = gym.spaces.Discrete(2)
         self.action_space = gym.spaces.Discrete(self.num_bandits)
         self._probs = np.zeros(self.num_bandits, dtype=np.float32)

@@ -1,0 +1,199 @@
+"""Long memory on a CPU: R2I against our DreamerV3 GRU and RecurrentPPO (issue 16, item 4).
+
+One command::
+
+    python benchmarks/long_memory.py [--quick | --tiny] [--out DIR] [--steps N] [--seeds K]
+                                     [--tasks T1,T2] [--agents A1,A2] [--merge A.json ...]
+
+Tasks: ``r2i/RepeatPrevious-Medium-v0`` and ``-Hard-v0`` (recall the suit dealt 31 / 63
+steps ago), ``r2i/Autoencode-Easy-v0`` (play 52 cards back in reverse) and
+``r2i/MemoryLength-{100,200,400}-v0`` (BSuite: the answer is the bit seen L steps before).
+
+Agents, at the same env steps: ``r2i`` (``preset="cpu"``, S3M), ``dreamerv3-gru`` (the same
+with ``sequence_model="gru"``), ``recurrent-ppo`` (sb3-contrib ``RecurrentPPO``, defaults) and
+``r2i-paper-loss`` (the cpu preset's sizes with DreamerV3's world-model loss: heads on (z, h),
+a zero-initialised twohot reward head, KL_rep 0.1, KL_dyn into the S3M), for the question of
+what R2I's edge over the GRU is at this scale. The cpu preset sizes R2I's replay windows from
+the env (``R2IConfig.fit_window``: two of the longest episodes, same steps per batch), and it
+trains at its own ``train_ratio`` of 256.
+
+Every ``eval_every`` env steps each agent is evaluated with ``evaluate_policy``
+(deterministic). Records hold ``agent``, ``task``, ``seed``, ``env_steps``, ``final_return``,
+``success`` (MemoryLength: the share of final evaluation episodes answered right; ``None``
+elsewhere), ``wall_s``, the kwargs (config overrides) and, in the header, the commit. The
+JSON is written after every evaluation. Writes ``<out>/long_memory.json`` and ``.png``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import pathlib
+import sys
+from typing import Any
+
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+
+import common  # noqa: E402
+import numpy as np  # noqa: E402
+
+TASKS = [
+    ("RepeatPrevious-Medium", "r2i/RepeatPrevious-Medium-v0"),
+    ("RepeatPrevious-Hard", "r2i/RepeatPrevious-Hard-v0"),
+    ("Autoencode-Easy", "r2i/Autoencode-Easy-v0"),
+    *[(f"MemoryLength-{n}", f"r2i/MemoryLength-{n}-v0") for n in (100, 200, 400)],
+]
+# R2I mean final return over seeds (MemoryLength: share right) the issue asks for.
+TARGETS = {
+    "RepeatPrevious-Medium": 0.8,
+    "RepeatPrevious-Hard": 0.5,
+    "Autoencode-Easy": 0.0,
+    "MemoryLength-200": 0.8,
+}
+# DreamerV3's world-model loss on the cpu preset's sizes (the cpu preset's departures undone).
+PAPER_LOSS = {
+    "head_features": "output",
+    "reward_head": "twohot",
+    "reward_outscale": 0.0,
+    "reward_norm_floor": 0.0,
+    "rep_scale": 0.1,
+    "prior_stop_grad": False,
+}
+R2I_CPU = {"preset": "cpu"}
+R2I_TINY = {"preset": "cpu", "batch_size": 2, "batch_length": 8, "learning_starts": 32,
+            "train_ratio": 16}  # fmt: skip
+
+MODES: dict[str, dict[str, Any]] = {
+    "full": dict(tasks=TASKS, seeds=3, steps=131_072, eval_every=8192, r2i=R2I_CPU, ppo={},
+                 episodes=20),
+    "quick": dict(tasks=TASKS[:1], seeds=1, steps=8192, eval_every=4096, r2i=R2I_CPU, ppo={},
+                  episodes=10),
+    "tiny": dict(tasks=[("MemoryLength-100", "r2i/MemoryLength-100-v0")], seeds=1, steps=256,
+                 eval_every=128, r2i=R2I_TINY, ppo={"n_steps": 128}, episodes=2),
+}  # fmt: skip
+
+
+def agents(r2i: dict[str, Any], ppo: dict[str, Any]) -> list[common.AgentSpec]:
+    """R2I (S3M), the same with a GRU (DreamerV3), RecurrentPPO, R2I with the paper's loss."""
+    return [
+        common.AgentSpec("r2i", "r2i", {**r2i, "sequence_model": "s3m"}),
+        common.AgentSpec("dreamerv3-gru", "r2i", {**r2i, "sequence_model": "gru"}),
+        common.AgentSpec("recurrent-ppo", "recurrent-ppo", dict(ppo)),
+        common.AgentSpec("r2i-paper-loss", "r2i", {**r2i, "sequence_model": "s3m", **PAPER_LOSS}),
+    ]
+
+
+_COMMIT = common.code_version().get("commit")
+
+
+def finish(record: dict[str, Any]) -> dict[str, Any]:
+    """Add ``success`` (on MemoryLength the share of final episodes right, return > 0) and
+    the commit the run started from."""
+    record.setdefault("commit", _COMMIT)
+    if record["task"].startswith("MemoryLength"):
+        for point in record["curve"]:
+            point["success"] = float(np.mean([r > 0 for r in point["returns"]]))
+        record["success"] = record["curve"][-1]["success"]
+    else:
+        record["success"] = None
+    return record
+
+
+def summary(result: dict[str, Any]) -> list[dict[str, Any]]:
+    """Per (task, agent): seeds, final returns, success, env steps, wall time, partial runs."""
+    rows: dict[tuple[str, str], dict[str, Any]] = {}
+    for r in result["records"]:
+        row = rows.setdefault((r["task"], r["agent"]), {"task": r["task"], "agent": r["agent"],
+                              "returns": [], "success": [], "steps": [], "wall": [],
+                              "partial": 0})  # fmt: skip
+        row["returns"].append(r["final_return"])
+        if r["success"] is not None:
+            row["success"].append(r["success"])
+        row["steps"].append(r["env_steps"])
+        row["wall"].append(r["wall_s"])
+        row["partial"] += int(bool(r.get("partial")))
+    return list(rows.values())
+
+
+def markdown(result: dict[str, Any]) -> str:
+    """One row per (task, agent), from the JSON."""
+    lines = [
+        "| task | agent | seeds | env steps | final eval return | success | target | wall s |",
+        "|---|---|---|---|---|---|---|---|",
+    ]
+    for row in summary(result):
+        n, part = len(row["returns"]), row["partial"]
+        seeds = f"{n}" + (f" ({part} stopped early)" if part else "")
+        steps = "/".join(str(s) for s in row["steps"])
+        success = common.mean_sd(row["success"]) if row["success"] else "-"
+        target = TARGETS.get(row["task"]) if row["agent"] == "r2i" else None
+        lines.append(
+            f"| {row['task']} | {row['agent']} | {seeds} | {steps} | "
+            f"{common.mean_sd(row['returns'])} | {success} | "
+            f"{'-' if target is None else f'>= {target}'} | {np.mean(row['wall']):.0f} |"
+        )
+    return "\n".join(lines)
+
+
+def plot(result: dict[str, Any], path: pathlib.Path) -> None:
+    """Evaluation return against env steps, one panel per task, one line per run."""
+    plt = common.pyplot()
+    tasks = list(dict.fromkeys(r["task"] for r in result["records"])) or ["(none)"]
+    cols = min(3, len(tasks))
+    rows = -(-len(tasks) // cols)
+    fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.4 * rows), squeeze=False)
+    colours = {a["name"]: f"C{i}" for i, a in enumerate(result["agents"])}
+    for ax, task in zip(axes.flat, tasks):
+        for r in (r for r in result["records"] if r["task"] == task):
+            x = [p["env_steps"] for p in r["curve"]]
+            y = [p["mean_return"] for p in r["curve"]]
+            label = f"{r['agent']} s{r['seed']}" + (" (stopped)" if r.get("partial") else "")
+            ax.plot(x, y, marker=".", color=colours.get(r["agent"]), label=label)
+        if task in TARGETS:
+            ax.axhline(TARGETS[task], color="grey", ls=":", lw=1)
+        ax.set_title(task, fontsize=10)
+        ax.set_xlabel("env steps")
+        ax.set_ylabel("eval return")
+        if ax.lines:
+            ax.legend(fontsize=7)
+    for ax in list(axes.flat)[len(tasks) :]:
+        ax.axis("off")
+    m = result["machine"]
+    fig.suptitle(f"long_memory.py ({result['mode']}): {m['cpu_model']} "
+                 f"({m['cpu_count']} cores, shared)", fontsize=9)  # fmt: skip
+    common.save_figure(fig, path)
+
+
+def run(
+    mode: str,
+    out: str | os.PathLike[str],
+    steps: int | None = None,
+    seeds: int | None = None,
+    r2i_train_ratio: float | None = None,
+    command: str | None = None,
+    only_tasks: list[str] | None = None,
+    only_agents: list[str] | None = None,
+) -> dict[str, Any]:
+    """Run ``mode`` ("full", "quick" or "tiny"); write long_memory.json + .png; return it."""
+    return common.run_benchmark(
+        "long_memory", mode, MODES[mode], out, agents, finish, plot, steps, seeds,
+        r2i_train_ratio, command, extra={"targets": TARGETS, "paper_loss": PAPER_LOSS},
+        only_tasks=only_tasks, only_agents=only_agents,
+    )  # fmt: skip
+
+
+def mode_of(args: argparse.Namespace) -> str:
+    return "tiny" if args.tiny else "quick" if args.quick else "full"
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--quick", action="store_true", help="RepeatPrevious-Medium, 8192 steps")
+    parser.add_argument("--tiny", action="store_true", help="test-sized run")
+    common.add_run_arguments(parser, "default: the cpu preset's 256")
+    return common.run_main("long_memory", parser, argv, mode_of, run, markdown, plot)
+
+
+if __name__ == "__main__":
+    main()
