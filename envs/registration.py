@@ -146,6 +146,8 @@ MEMORY_LENGTHS = (
     90,
     100,
 )
+# Beyond bsuite's sweep: the lengths of R2I's long-memory benchmark (benchmarks/long_memory.py).
+LONG_MEMORY_LENGTHS = (200, 400)
 MEMORY_SIZES = (1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 12, 14, 17, 20, 25, 30, 40)
 DISCOUNTING_DELAYS = (1, 3, 10, 30, 100)
 
@@ -178,6 +180,16 @@ def bundled_envs() -> list[BundledEnv]:
                 {"memory_length": length, "num_bits": 1},
                 "MemoryLength",
                 f"bsuite memory_len/{MEMORY_LENGTHS.index(length)}",
+            )
+        )
+    for length in LONG_MEMORY_LENGTHS:
+        table.append(
+            BundledEnv(
+                f"{NAMESPACE}/MemoryLength-{length}-v0",
+                memory_chain,
+                {"memory_length": length, "num_bits": 1},
+                "MemoryLength",
+                f"memory_len at L = {length}, beyond bsuite's sweep (long-memory benchmark)",
             )
         )
     for bits in MEMORY_SIZES:

@@ -27,6 +27,7 @@ from hypothesis import strategies as st
 from r2i_agent.envs import bundled_envs, bundled_ids, resolve_env_id
 from r2i_agent.envs.registration import (
     DISCOUNTING_DELAYS,
+    LONG_MEMORY_LENGTHS,
     MEMORY_LENGTHS,
     MEMORY_SIZES,
     POPGYM_FAMILIES,
@@ -74,7 +75,8 @@ def test_every_family_and_level_is_there() -> None:
         for level in LEVELS:
             assert f"r2i/{family}-{level}-v0" in IDS
     assert len(POPGYM_FAMILIES) == 14
-    assert [f"r2i/MemoryLength-{n}-v0" for n in MEMORY_LENGTHS] == [
+    lengths = (*MEMORY_LENGTHS, *LONG_MEMORY_LENGTHS)
+    assert [f"r2i/MemoryLength-{n}-v0" for n in lengths] == [
         i for i in IDS if re.fullmatch(r"r2i/MemoryLength-\d+-v0", i)
     ]
     assert [f"r2i/MemorySize-{n}-v0" for n in MEMORY_SIZES] == [

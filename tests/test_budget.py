@@ -1,0 +1,198 @@
+"""``learn()`` without a budget, default budgets, episode-sized windows and the time estimate."""
+
+from __future__ import annotations
+
+import warnings
+from typing import Any
+
+import gymnasium as gym
+import numpy as np
+import pytest
+import stable_baselines3.common.base_class as sb3_base
+from stable_baselines3.common.callbacks import BaseCallback, ProgressBarCallback
+from stable_baselines3.common.env_util import make_vec_env
+
+from r2i_agent import R2I, bundled_ids
+from r2i_agent import budget as budget_mod
+from r2i_agent.config import get_preset
+
+TINY: dict[str, Any] = dict(
+    preset="cpu", batch_size=2, batch_length=8, learning_starts=32, train_ratio=16
+)
+EASY_ID = "r2i/RepeatPrevious-Easy-v0"
+
+
+# --------------------------------------------------------------------------- default budgets
+
+
+def test_default_budget_measured_then_suite_then_error() -> None:
+    steps, why = budget_mod.default_budget("r2i/MemoryLength-10-v0", "cpu")
+    assert steps == 5_000 and "measured" in why
+    # The same task under a paper preset falls back to the suite's budget.
+    assert budget_mod.default_budget("r2i/MemoryLength-10-v0", "small-memory")[0] == 5_000_000
+    assert budget_mod.default_budget("r2i/RepeatPrevious-Hard-v0", "small-memory")[0] == 10**7
+    assert budget_mod.default_budget("r2i/MemoryMaze-9x9-v0", "medium-memory")[0] == 4 * 10**8
+    assert budget_mod.default_budget("ALE/Pong-v5", "small")[0] == 400_000
+    assert budget_mod.default_budget("dm_control/cartpole-swingup-v0", "small")[0] == 10**6
+    for unknown in ("CartPole-v1", None):
+        with pytest.raises(ValueError, match="no default budget.*total_timesteps"):
+            budget_mod.default_budget(unknown, "cpu")
+
+
+def test_format_duration_and_clock_estimate() -> None:
+    assert budget_mod.format_duration(45) == "45 s"
+    assert budget_mod.format_duration(125) == "2 min 05 s"
+    assert budget_mod.format_duration(3725) == "1 h 02 min"
+    assert budget_mod.format_duration(5 * 86400) == "5.0 days"
+    clock = budget_mod.LearnClock(n_envs=2, train_steps_per_env_step=0.25)
+    assert not clock.ready()
+    for _ in range(10):
+        clock.acted(0.01)  # one vector step (2 env steps) per 10 ms
+    clock.trained(1.0, 2)  # 0.5 s per train step
+    assert clock.ready()
+    # 1000 env steps: 500 vector steps x 10 ms + 250 train steps x 0.5 s.
+    assert clock.remaining_s(1000) == pytest.approx(5.0 + 125.0)
+    assert "2 min 10 s left for 1,000 env steps" in clock.summary(1000)
+
+
+# --------------------------------------------------------------------------- windows
+
+
+def episode_lengths(env_id: str, episodes: int = 3) -> list[int]:
+    env = gym.make(env_id)
+    lengths = []
+    for seed in range(episodes):
+        env.reset(seed=seed)
+        env.action_space.seed(seed)
+        steps, done = 0, False
+        while not done:
+            _, _, terminated, truncated, _ = env.step(env.action_space.sample())
+            steps, done = steps + 1, terminated or truncated
+        lengths.append(steps)
+    env.close()
+    return lengths
+
+
+# Families whose episodes can end early (a fall, a mine, an exit): random play is shorter.
+EARLY_ENDS = ("CartPole", "MineSweeper", "Labyrinth", "Battleship", "Concentration")
+
+
+@pytest.mark.parametrize(
+    "env_id", [i for i in bundled_ids() if "MemoryMaze" not in i], ids=lambda i: i[4:-3]
+)
+def test_cpu_windows_hold_two_longest_episodes_of_every_bundled_env(env_id: str) -> None:
+    venv = make_vec_env(env_id, n_envs=1)
+    declared = budget_mod.episode_steps(venv)
+    venv.close()
+    lengths = episode_lengths(env_id)
+    assert declared is not None and max(lengths) <= declared
+    if not any(f in env_id for f in EARLY_ENDS):
+        assert lengths == [declared] * len(lengths)  # fixed-length tasks: exactly declared
+    cpu = get_preset("cpu")
+    fitted = cpu.fit_window(declared)
+    assert fitted.batch_length >= 2 * declared and fitted.batch_length >= cpu.batch_length
+    assert fitted.batch_length & (fitted.batch_length - 1) == 0  # a power of two
+    rows = cpu.batch_size * cpu.batch_length
+    assert fitted.batch_size * fitted.batch_length == max(rows, fitted.batch_length)
+
+
+def test_memory_maze_declares_its_time_limit() -> None:
+    from r2i_agent.envs.memory_maze import SIZES
+
+    assert min(SIZES.values()) >= 1000  # 250 s at 4 Hz, Memory Maze's smallest maze
+    assert get_preset("cpu").fit_window(SIZES["9x9"]).batch_length >= 2 * SIZES["9x9"]
+
+
+def test_fit_window_rules() -> None:
+    cpu = get_preset("cpu")
+    assert cpu.fit_window(None) is cpu and cpu.fit_window(20) is cpu  # unknown, or short
+    hard = cpu.fit_window(155)  # RepeatPrevious-Hard
+    assert (hard.batch_size, hard.batch_length) == (2, 512)
+    assert cpu.fit_window(103).batch_length == 256  # RepeatPrevious-Medium, Autoencode-Easy
+    paper = get_preset("small-memory")
+    assert paper.window_episodes == 0 and paper.fit_window(5000) is paper
+
+
+def test_face_fits_windows_unless_batch_length_is_given() -> None:
+    auto = R2I("MemoryLength-200", preset="cpu", _init_setup_model=False)
+    assert (auto._config_data["batch_size"], auto._config_data["batch_length"]) == (2, 512)
+    mine = R2I("MemoryLength-200", preset="cpu", batch_length=64, _init_setup_model=False)
+    assert mine._config_data["batch_length"] == 64
+    paper = R2I("MemoryLength-200", _init_setup_model=False)
+    assert paper._config_data["batch_length"] == 1024
+
+
+# --------------------------------------------------------------------------- learn()
+
+
+class StopAt(BaseCallback):
+    """Returns False once ``num_timesteps`` reaches ``limit``."""
+
+    def __init__(self, limit: int) -> None:
+        super().__init__()
+        self.limit = limit
+
+    def _on_step(self) -> bool:
+        return self.num_timesteps < self.limit
+
+
+@pytest.fixture()
+def progress_bars(monkeypatch: pytest.MonkeyPatch) -> list[ProgressBarCallback]:
+    """The ProgressBarCallbacks SB3 creates in ``learn``, recorded."""
+    made: list[ProgressBarCallback] = []
+
+    class Recording(ProgressBarCallback):
+        def __init__(self) -> None:
+            super().__init__()
+            made.append(self)
+
+    monkeypatch.setattr(sb3_base, "ProgressBarCallback", Recording)
+    return made
+
+
+def test_learn_without_budget_shows_progress_and_stops_on_callback(
+    progress_bars: list[ProgressBarCallback], capsys: Any
+) -> None:
+    model = R2I("MemoryLength-10", seed=0, verbose=1, **TINY)
+    assert model.default_budget == 5_000
+    model.learn(callback=StopAt(200))
+    assert model.num_timesteps == 200  # stopped by the callback, far short of the budget
+    assert model._total_timesteps == 5_000
+    assert len(progress_bars) == 1 and progress_bars[0].pbar is not None
+    out = capsys.readouterr().out
+    assert "training for 5,000 env steps" in out and "measured" in out
+    assert "left for" in out and "per train step" in out  # the time-left estimate
+    assert model.learner.train_steps > 2
+
+
+def test_learn_with_budget_keeps_sb3_semantics(progress_bars: list[ProgressBarCallback]) -> None:
+    model = R2I(EASY_ID, seed=0, **TINY)
+    model.learn(64)
+    assert model.num_timesteps == 64 and not progress_bars
+    model.learn(total_timesteps=32, reset_num_timesteps=False, progress_bar=True)
+    assert model.num_timesteps == 96 and len(progress_bars) == 1
+    with pytest.raises(TypeError, match="total_timesteps"):
+        model.learn(1.5)  # type: ignore[arg-type]
+
+
+def test_unknown_env_without_budget_is_a_clear_error() -> None:
+    model = R2I(gym.make("CartPole-v1"), seed=0, **TINY)
+    with pytest.raises(ValueError, match="no default budget.*total_timesteps"):
+        model.learn()
+
+
+def test_paper_preset_on_cpu_warns_with_its_time() -> None:
+    small = dict(units=16, deter=16, stoch=4, classes=4, state_size=8, n_blocks=2,
+                 n_layers=1, encoder_units=16, head_units=16, actor_units=16, batch_size=2,
+                 batch_length=8)  # fmt: skip
+    model = R2I(EASY_ID, preset="small-memory", seed=0, _init_setup_model=False, **small)
+    model._jax_device = type("Cpu", (), {"platform": "cpu"})()
+    clock = budget_mod.LearnClock(1, 1 / 16)
+    clock.acted(0.01)
+    clock.trained(30.0, 1)
+    with pytest.warns(UserWarning, match=r"sized for a GPU.*days left.*preset='cpu'"):
+        model._report_estimate(clock, 10_000_000)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        model._report_estimate(clock, 16)  # 30 s left: no warning
+    assert np.isfinite(clock.remaining_s(16))
