@@ -1,0 +1,122 @@
+"""benchmarks/long_memory.py and benchmarks/learn_profile.py: records, partial saves, tables.
+
+The long-memory run here trains RecurrentPPO only (seconds); R2I's path through
+``common.run_agent`` is the one ``memory.py``'s tiny run covers. The profile's pieces are
+checked on their own; its whole tiny run is behind the ``slow`` marker (minutes of compiles).
+"""
+
+from __future__ import annotations
+
+import importlib.util
+import json
+import pathlib
+import sys
+from types import ModuleType
+from typing import Any
+
+import pytest
+
+pytest.importorskip("sb3_contrib")
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+
+def _load(name: str) -> ModuleType:
+    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+@pytest.fixture(scope="module")
+def long_memory() -> ModuleType:
+    return _load("long_memory")
+
+
+def test_long_memory_records_and_saves_after_every_evaluation(
+    long_memory: ModuleType, tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    import common
+
+    saved: list[list[dict[str, Any]]] = []
+    write = common.write_json
+
+    def spy(path: pathlib.Path, result: dict[str, Any]) -> None:
+        saved.append(json.loads(json.dumps(result["records"], default=str)))
+        write(path, result)
+
+    monkeypatch.setattr(common, "write_json", spy)
+    result = long_memory.run("tiny", tmp_path, only_agents=["recurrent-ppo"])
+    # Two evaluations (128 and 256 env steps): each saved the run in progress.
+    in_progress = [s[-1] for s in saved if s and s[-1].get("partial") is not None]
+    assert [r["partial"] for r in in_progress] == [True, False]
+    assert [len(r["curve"]) for r in in_progress] == [1, 2]
+    (rec,) = result["records"]
+    for key in ("agent", "task", "seed", "env_steps", "final_return", "success", "wall_s",
+                "kwargs", "commit"):  # fmt: skip
+        assert key in rec, key
+    assert rec["task"] == "MemoryLength-100" and rec["env_steps"] == 256
+    assert 0.0 <= rec["success"] <= 1.0
+    assert rec["success"] == rec["curve"][-1]["success"]
+    on_disk = json.loads((tmp_path / "long_memory.json").read_text())
+    assert on_disk["records"][0]["final_return"] == rec["final_return"]
+    assert (tmp_path / "long_memory.png").stat().st_size > 0
+    table = long_memory.markdown(result)
+    assert "| MemoryLength-100 | recurrent-ppo | 1 | 256 |" in table
+
+
+def test_long_memory_table_marks_stopped_runs_and_targets(long_memory: ModuleType) -> None:
+    record = {"task": "RepeatPrevious-Medium", "agent": "r2i", "final_return": 0.25,
+              "success": None, "env_steps": 16384, "wall_s": 100.0, "partial": True,
+              "seed": 0, "curve": [{"env_steps": 16384, "mean_return": 0.25}]}  # fmt: skip
+    table = long_memory.markdown({"records": [record]})
+    assert "| RepeatPrevious-Medium | r2i | 1 (1 stopped early) | 16384 | 0.25 | - | >= 0.8 |" in (
+        table
+    )
+    ml = long_memory.finish(
+        {"task": "MemoryLength-200", "curve": [{"returns": [1.0, -1.0, 1.0, 1.0]}]}
+    )
+    assert ml["success"] == 0.75
+
+
+def test_long_memory_tasks_are_registered(long_memory: ModuleType) -> None:
+    import gymnasium as gym
+
+    import r2i_agent  # noqa: F401
+
+    for _, env_id in long_memory.TASKS:
+        gym.make(env_id).close()
+    assert set(long_memory.TARGETS) <= {t for t, _ in long_memory.TASKS}
+
+
+def test_profile_timers_and_table() -> None:
+    profile = _load("learn_profile")
+    timers = profile.Timers()
+    calls: list[int] = []
+    fn = timers.wrap("env", lambda x: calls.append(x) or x)
+    assert fn(1) == 1 and timers.calls["env"] == 0  # off: not counted
+    timers.on = True
+    assert fn(2) == 2 and timers.calls["env"] == 1 and timers.seconds["env"] >= 0
+    fractions = {"env": 0.1, "train_step/world_model": 0.6, "python": 0.3}
+    rec = {"env_id": "r2i/X-v0", "batch_size": 8, "batch_length": 128, "env_steps_per_s": 20.0,
+           "fractions": fractions,
+           "jitted": {"train_step": {"median_s": 0.2, "flops": 5e9, "gflops_per_s": 25.0,
+                                     "fraction_of_peak": 0.5}}}  # fmt: skip
+    result = {"matmul_peak": {"n": 2048, "flops_per_s": 5e10}, "tasks": [rec]}
+    table = profile.markdown(result)
+    assert "| r2i/X-v0 | 8 x 128 | 20.0 | 10.0 % | 60.0 % | 30.0 % |" in table
+    assert "| r2i/X-v0 | train_step | 200.0 | 5.00 | 25.0 | 50 % |" in table
+    assert profile.largest(rec, 1) == [("train_step/world_model", 0.6)]
+
+
+@pytest.mark.slow
+def test_profile_tiny_run(tmp_path: pathlib.Path) -> None:
+    profile = _load("learn_profile")
+    result = profile.run("tiny", tmp_path)
+    (rec,) = result["tasks"]
+    assert abs(sum(rec["fractions"].values()) - 1.0) < 1e-6
+    assert rec["stages"]["train_step"]["calls"] > 0 and rec["stages"]["env"]["calls"] == 64
+    for info in rec["jitted"].values():
+        assert info["flops"] > 0 and info["gflops_per_s"] > 0
+    assert (tmp_path / "learn_profile.png").stat().st_size > 0
