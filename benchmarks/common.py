@@ -274,6 +274,13 @@ def run_agent(
     t_start = time.perf_counter()
     model = build_agent(spec, env_id, seed)
     build_s = time.perf_counter() - t_start
+    # R2I's settings after its preset resolved them (the cpu preset sizes its windows per env).
+    config = getattr(model, "config", None)
+    resolved = None
+    if config is not None and hasattr(config, "batch_length"):
+        resolved = {"preset": config.preset, "batch_size": config.batch_size,
+                    "batch_length": config.batch_length,
+                    "train_ratio": config.train_ratio}  # fmt: skip
     train_s = eval_s = 0.0
     curve: list[dict[str, Any]] = []
 
@@ -304,6 +311,7 @@ def run_agent(
             ),  # gradient steps (SB3 counter; R2I: WM + actor + critic)
             "eval_episodes": n_episodes,
             "one_hot_observations": one_hot,
+            "resolved": resolved,
             "curve": list(curve),
         }
 

@@ -87,6 +87,8 @@ def test_memory_json_png_and_table(memory_run: tuple[ModuleType, pathlib.Path, d
     assert r2i["r2i"]["sequence_model"] == "s3m" and r2i["dreamerv3-gru"]["sequence_model"] == "gru"
     for rec in data["records"]:  # the tiny mode keeps its own small windows
         assert rec["kwargs"] == r2i[rec["agent"]]
+        if rec["algo"] == "r2i":  # what the preset resolved, recorded
+            assert (rec["resolved"]["batch_size"], rec["resolved"]["batch_length"]) == (2, 8)
     table = memory.markdown(result)
     for agent in ("r2i", "dreamerv3-gru", "recurrent-ppo"):
         assert f"| {agent} | MemoryLength-10 | " in table
