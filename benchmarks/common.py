@@ -310,6 +310,7 @@ def run_agent(
                 getattr(model, "_n_updates", 0)
             ),  # gradient steps (SB3 counter; R2I: WM + actor + critic)
             "eval_episodes": n_episodes,
+            "budget_env_steps": budget,
             "one_hot_observations": one_hot,
             "resolved": resolved,
             "curve": list(curve),
@@ -502,8 +503,13 @@ RUN_FIELDS = ("command", "code", "started", "wall_s", "machine", "load_average_e
 def merge_results(
     name: str, parts: Sequence[dict[str, Any]], out: str | os.PathLike[str],
     plot: Callable[[dict[str, Any], pathlib.Path], None], command: str | None = None,
+    free: Sequence[str] = (),
 ) -> dict[str, Any]:  # fmt: skip
     """Combine runs of one plan (same mode and budget; other tasks, seeds or agents) into one.
+
+    ``free`` names budget fields the parts may differ in (``long_memory.py``: ``env_steps``
+    and ``eval_points``, since each record keeps its own ``budget_env_steps``); the merged
+    header then lists every value seen.
 
     An agent in several parts must have the same kwargs in each. Each part's run fields
     (command, code, machine, wall time) go to ``merged_from``; the records, each (agent, task,
@@ -516,7 +522,8 @@ def merge_results(
     first = parts[0]
 
     def plan(result: dict[str, Any]) -> dict[str, Any]:
-        budget = {k: v for k, v in result["budget"].items() if k not in ("seeds", "tasks")}
+        budget = {k: v for k, v in result["budget"].items()
+                  if k not in ("seeds", "tasks", *free)}  # fmt: skip
         return {"benchmark": result.get("benchmark"), "mode": result.get("mode"), **budget}
 
     agents: dict[str, dict[str, Any]] = {}
@@ -550,7 +557,12 @@ def merge_results(
         "machine": first["machine"],
         "merged_from": [{k: part.get(k) for k in RUN_FIELDS} for part in parts],
         "wall_s": sum(part["wall_s"] for part in parts),
-        "budget": {**first["budget"], "tasks": tasks, "seeds": seeds},
+        "budget": {
+            **first["budget"],
+            "tasks": tasks,
+            "seeds": seeds,
+            **{k: [part["budget"].get(k) for part in parts] for k in free},
+        },
         "agents": list(agents.values()),
         "records": records,
     }
@@ -606,6 +618,7 @@ def run_main(
     run: Callable[..., dict[str, Any]],
     markdown: Callable[[dict[str, Any]], str],
     plot: Callable[[dict[str, Any], pathlib.Path], None],
+    merge_free: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Parse ``argv``, call ``run`` in the mode ``mode(args)`` picks (or, with ``--merge``,
     :func:`merge_results`), print its report.
@@ -618,7 +631,7 @@ def run_main(
     try:
         if args.merge:
             parts = [load_result(path) for path in args.merge]
-            result = merge_results(name, parts, args.out, plot, command)
+            result = merge_results(name, parts, args.out, plot, command, merge_free)
         else:
             result = run(mode(args), args.out, args.steps, args.seeds, args.r2i_train_ratio,
                          command, args.tasks, args.agents)  # fmt: skip

@@ -192,7 +192,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--quick", action="store_true", help="RepeatPrevious-Medium, 8192 steps")
     parser.add_argument("--tiny", action="store_true", help="test-sized run")
     common.add_run_arguments(parser, "default: the cpu preset's 256")
-    return common.run_main("long_memory", parser, argv, mode_of, run, markdown, plot)
+    # Runs of other budgets merge: each task gets the steps its curve needs (records keep theirs).
+    free = ("env_steps", "eval_points")
+    return common.run_main("long_memory", parser, argv, mode_of, run, markdown, plot, free)
 
 
 if __name__ == "__main__":

@@ -120,3 +120,30 @@ def test_profile_tiny_run(tmp_path: pathlib.Path) -> None:
     for info in rec["jitted"].values():
         assert info["flops"] > 0 and info["gflops_per_s"] > 0
     assert (tmp_path / "learn_profile.png").stat().st_size > 0
+
+
+def test_long_memory_merges_runs_of_other_budgets(
+    long_memory: ModuleType, tmp_path: pathlib.Path
+) -> None:
+    import common
+
+    def part(task: str, agent: str, steps: int) -> dict[str, Any]:
+        rec = {"task": task, "agent": agent, "seed": 0, "final_return": 1.0, "success": 1.0,
+               "env_steps": steps, "wall_s": 1.0, "budget_env_steps": steps,
+               "curve": [{"env_steps": steps, "mean_return": 1.0, "returns": [1.0]}]}  # fmt: skip
+        return {"benchmark": "long_memory", "mode": "full", "command": f"run {task}",
+                "code": {}, "wall_s": 1.0, "machine": {"cpu_model": "x", "cpu_count": 2},
+                "agents": [{"name": agent, "algo": "r2i", "kwargs": {}}],
+                "budget": {"env_steps": steps, "eval_every": 8192, "eval_points": [steps],
+                           "eval_episodes": 20, "seeds": [0], "tasks": [task]},
+                "records": [rec]}  # fmt: skip
+
+    parts = [part("MemoryLength-200", "r2i", 16384), part("RepeatPrevious-Medium", "r2i", 65536)]
+    with pytest.raises(common.PlanError, match="env_steps"):
+        common.merge_results("long_memory", parts, tmp_path, long_memory.plot)
+    merged = common.merge_results(
+        "long_memory", parts, tmp_path, long_memory.plot, free=("env_steps", "eval_points")
+    )
+    assert merged["budget"]["env_steps"] == [16384, 65536]
+    assert [r["task"] for r in merged["records"]] == ["MemoryLength-200", "RepeatPrevious-Medium"]
+    assert (tmp_path / "long_memory.png").stat().st_size > 0
