@@ -55,7 +55,7 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor, is_vecenv_wrapp
 from stable_baselines3.common.vec_env import unwrap_vec_normalize as sb3_unwrap_vec_normalize
 from stable_baselines3.common.vec_env.patch_gym import _convert_space
 
-from r2i_agent import budget
+from r2i_agent import budget, safe_pickle
 from r2i_agent.agent import Agent, TrainState
 from r2i_agent.config import PRESETS, R2IConfig, field_names, get_preset
 from r2i_agent.envs import resolve_env_id
@@ -1188,7 +1188,7 @@ class R2I(BaseAlgorithm):
         else:
             source = _path_name(load_path_or_dict)
             archive = _check_archive(load_path_or_dict)
-            _, params, _ = _read_zip(archive, device=device, load_data=False)
+            _, params, _, _ = _read_zip(archive, device=device, load_data=False)
         unknown = sorted(set(params) - set(PARAM_GROUPS))
         if unknown:
             raise ValueError(
@@ -1220,6 +1220,7 @@ class R2I(BaseAlgorithm):
         custom_objects: dict[str, Any] | None = None,
         print_system_info: bool = False,
         force_reset: bool = True,
+        allow_pickle: bool = False,
         **kwargs: Any,
     ) -> SelfR2I:
         """Load a model written by :meth:`save` (SB3's ``load`` semantics, clearer errors).
@@ -1237,6 +1238,11 @@ class R2I(BaseAlgorithm):
         :param custom_objects: values that replace stored attributes without unpickling them.
         :param print_system_info: print the saving and the current system's versions.
         :param force_reset: reset the env before the next ``learn``.
+        :param allow_pickle: unpickle the file's ``data`` entries as SB3 does. **This runs any
+            code the file holds**: only for trusted files written by other tools. By default
+            entries are read by :mod:`r2i_agent.safe_pickle`, which resolves only the spaces,
+            arrays, deques and policy aliases R2I writes and refuses anything else unrun
+            (ignored with a ``UserWarning``; a refused space is an error).
         :param kwargs: attributes to change (e.g. ``verbose``, ``tensorboard_log``) and config
             fields that do not change the networks (e.g. ``train_ratio``, ``batch_size``).
         :raises ValueError: naming the file, for a missing member, a truncated, corrupt or
@@ -1247,9 +1253,26 @@ class R2I(BaseAlgorithm):
             print("== CURRENT SYSTEM INFO ==")
             get_system_info()
         path = _check_archive(path)
-        data, params, _ = _read_zip(
-            path, device=device, custom_objects=custom_objects, print_system_info=print_system_info
-        )
+        data, params, _, refused = _read_zip(
+            path, device=device, custom_objects=custom_objects,
+            print_system_info=print_system_info, allow_pickle=allow_pickle,
+        )  # fmt: skip
+        for key in ("observation_space", "action_space"):
+            if key in refused:
+                raise ValueError(
+                    f"Cannot load R2I model from {name}: its {key} was not read: "
+                    f"{refused[key]}. R2I.save never writes such a pickle, so the file was "
+                    "written by other code or tampered with. Only if you trust it, "
+                    "R2I.load(path, allow_pickle=True) unpickles it (running its code)."
+                )
+        if refused:
+            reasons = "; ".join(f"{k}: {v}" for k, v in sorted(refused.items()))
+            warnings.warn(
+                f"R2I.load ignored data entries of {name} that would run code from the file "
+                f"({reasons}). Pass allow_pickle=True only for a file you trust.",
+                UserWarning,
+                stacklevel=2,
+            )
         if data is None or "observation_space" not in data or "action_space" not in data:
             raise ValueError(f"Cannot load R2I model from {name}: its data lacks the spaces.")
         for key in ("observation_space", "action_space"):
@@ -1496,10 +1519,28 @@ def _check_archive(path: Any) -> Any:
     return source
 
 
-def _read_zip(path: Any, **kwargs: Any) -> tuple[dict[str, Any] | None, dict[str, Any], Any]:
-    """SB3's ``load_from_zip_file``, with errors while reading members as ``ValueError``."""
+def _read_zip(
+    path: Any,
+    load_data: bool = True,
+    custom_objects: dict[str, Any] | None = None,
+    allow_pickle: bool = False,
+    **kwargs: Any,
+) -> tuple[dict[str, Any] | None, dict[str, Any], Any, dict[str, str]]:
+    """The ``data`` attributes (read by :func:`r2i_agent.safe_pickle.read_data`: no code from
+    the file runs unless ``allow_pickle``), the parameter groups (SB3's
+    ``load_from_zip_file``, ``torch.load(weights_only=True)``), the torch variables and the
+    data entries refused; errors while reading members become ``ValueError``."""
     try:
-        return load_from_zip_file(path, **kwargs)
+        data, refused = None, {}
+        if load_data:
+            position = None if isinstance(path, str | os.PathLike) else path.tell()
+            with zipfile.ZipFile(path) as archive:
+                text = archive.read("data")
+            if position is not None:
+                path.seek(position)
+            data, refused = safe_pickle.read_data(text, custom_objects, allow_pickle)
+        _, params, variables = load_from_zip_file(path, load_data=False, **kwargs)
+        return data, params, variables, refused
     except Exception as error:  # torch/pickle errors from a damaged .pth, zip errors...
         raise ValueError(
             f"Cannot load R2I model from {_path_name(path)}: a member could not be read "
