@@ -11,7 +11,8 @@ numbers. The face converts between the two:
 * ``predict``: recurrent, with the carry returned to the caller as a tuple of numpy arrays;
 * ``save`` / ``load``: SB3's zip, with every JAX pytree (parameters, optimiser states,
   return-normaliser statistics, PRNG key, step counters) stored as flat name -> tensor dicts
-  that ``torch.load(member, weights_only=True)`` reads without any JAX code.
+  that ``torch.load(member, weights_only=True)`` reads without any JAX code; the ``data``
+  member is read by :mod:`r2i_agent.safe_pickle`, so loading runs no code from the file.
 
 Everything SB3 tooling reads (``num_timesteps``, ``ep_info_buffer``, ``get_env``,
 ``replay_buffer``, ``logger``, ``dump_logs``...) behaves as it does for SB3's own algorithms.
