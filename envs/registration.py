@@ -172,24 +172,19 @@ def bundled_envs() -> list[BundledEnv]:
             "bsuite memory_len: recall a context bit after memory_length steps",
         )
     )
-    for length in MEMORY_LENGTHS:
-        table.append(
-            BundledEnv(
-                f"{NAMESPACE}/MemoryLength-{length}-v0",
-                memory_chain,
-                {"memory_length": length, "num_bits": 1},
-                "MemoryLength",
-                f"bsuite memory_len/{MEMORY_LENGTHS.index(length)}",
-            )
+    for length in (*MEMORY_LENGTHS, *LONG_MEMORY_LENGTHS):
+        origin = (
+            f"bsuite memory_len/{MEMORY_LENGTHS.index(length)}"
+            if length in MEMORY_LENGTHS
+            else f"memory_len at L = {length}, beyond bsuite's sweep (long-memory benchmark)"
         )
-    for length in LONG_MEMORY_LENGTHS:
         table.append(
             BundledEnv(
                 f"{NAMESPACE}/MemoryLength-{length}-v0",
                 memory_chain,
                 {"memory_length": length, "num_bits": 1},
                 "MemoryLength",
-                f"memory_len at L = {length}, beyond bsuite's sweep (long-memory benchmark)",
+                origin,
             )
         )
     for bits in MEMORY_SIZES:
