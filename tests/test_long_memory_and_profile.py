@@ -10,7 +10,6 @@ from __future__ import annotations
 import importlib.util
 import json
 import pathlib
-import sys
 from types import ModuleType
 from typing import Any
 
@@ -19,7 +18,8 @@ import pytest
 pytest.importorskip("sb3_contrib")
 
 ROOT = pathlib.Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "benchmarks"))
+# No benchmarks/ on sys.path at collection: its popgym.py would shadow the popgym package that
+# the env parity tests import. The scripts put their folder there themselves when loaded.
 
 
 def _load(name: str) -> ModuleType:
@@ -37,8 +37,7 @@ def long_memory() -> ModuleType:
 def test_long_memory_records_and_saves_after_every_evaluation(
     long_memory: ModuleType, tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import common
-
+    common = long_memory.common
     saved: list[list[dict[str, Any]]] = []
     write = common.write_json
 
@@ -125,7 +124,7 @@ def test_profile_tiny_run(tmp_path: pathlib.Path) -> None:
 def test_long_memory_merges_runs_of_other_budgets(
     long_memory: ModuleType, tmp_path: pathlib.Path
 ) -> None:
-    import common
+    common = long_memory.common
 
     def part(task: str, agent: str, steps: int) -> dict[str, Any]:
         rec = {"task": task, "agent": agent, "seed": 0, "final_return": 1.0, "success": 1.0,
