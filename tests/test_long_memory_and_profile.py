@@ -146,3 +146,20 @@ def test_long_memory_merges_runs_of_other_budgets(
     assert merged["budget"]["env_steps"] == [16384, 65536]
     assert [r["task"] for r in merged["records"]] == ["MemoryLength-200", "RepeatPrevious-Medium"]
     assert (tmp_path / "long_memory.png").stat().st_size > 0
+
+
+def test_construction_table_groups_runs_by_preset_and_cache(tmp_path: pathlib.Path) -> None:
+    construction = _load("construction")
+    rows = [
+        {"preset": "small-memory", "cache": "cold", "construct_s": 13.3, "import_s": 6.5},
+        {"preset": "small-memory", "cache": "warm", "construct_s": 5.3, "import_s": 6.9},
+        {"preset": "cpu", "cache": "cold", "construct_s": 9.0, "import_s": 6.6},
+    ]
+    result = {"records": rows, "target_s": 15.0, "env": "RepeatPrevious-Hard",
+              "machine": {"cpu_model": "x"}}  # fmt: skip
+    table = construction.markdown(result)
+    assert "| small-memory | cold | 13.3 | 6.5 | < 15 s |" in table
+    assert "| small-memory | warm | 5.3 | 6.9 | < 15 s |" in table
+    assert "| cpu | cold | 9.0 | 6.6 | - |" in table
+    construction.plot(result, tmp_path / "c.png")
+    assert (tmp_path / "c.png").stat().st_size > 0
