@@ -306,9 +306,8 @@ def run_agent(
             "build_s": build_s,
             "train_s": train_s,
             "eval_s": eval_s,
-            "n_updates": int(
-                getattr(model, "_n_updates", 0)
-            ),  # gradient steps (SB3 counter; R2I: WM + actor + critic)
+            # gradient steps (SB3 counter; R2I: WM + actor + critic)
+            "n_updates": int(getattr(model, "_n_updates", 0)),
             "eval_episodes": n_episodes,
             "budget_env_steps": budget,
             "one_hot_observations": one_hot,

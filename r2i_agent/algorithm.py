@@ -871,9 +871,9 @@ class R2I(BaseAlgorithm):
             )
         learner = self.learner
         if total_timesteps is None:
-            total_timesteps = self.default_budget
+            total_timesteps, source = self._default_budget()
             if self.verbose >= 1:
-                print(f"R2I: training for {total_timesteps:,} env steps ({self._budget_source}).")
+                print(f"R2I: training for {total_timesteps:,} env steps ({source}).")
             if progress_bar is None:
                 progress_bar = True
         elif not isinstance(total_timesteps, int | np.integer) or total_timesteps < 0:
@@ -898,9 +898,9 @@ class R2I(BaseAlgorithm):
             callback.on_rollout_start()
             gradient_steps = 0
             while self.num_timesteps < total_timesteps:
-                tick = budget.now()
+                tick = time.perf_counter()
                 new_obs, rewards, dones, infos = learner.env_step(random=learner.prefilling)
-                clock.acted(budget.now() - tick)
+                clock.acted(time.perf_counter() - tick)
                 actions = to_env_action(self._agent.act_spec, learner.carry["action"])
                 dones = np.asarray(dones).astype(bool)
                 self.num_timesteps += self.n_envs
@@ -939,10 +939,6 @@ class R2I(BaseAlgorithm):
         """
         return self._default_budget()[0]
 
-    @property
-    def _budget_source(self) -> str:
-        return self._default_budget()[1]
-
     def _default_budget(self) -> tuple[int, str]:
         env_id = None
         if self.env is not None:
@@ -954,26 +950,24 @@ class R2I(BaseAlgorithm):
     def _timed_train(self, gradient_steps: int, clock: budget.LearnClock, announce: bool) -> None:
         """``train``, timed for the estimate; the process's first (compiling) step is not."""
         agent = self._agent
-        compiled = getattr(agent, "train_step_compiled", False)
-        if not compiled and (self.verbose >= 1 or announce):
-            print(
-                f"R2I: compiling the train step (once per process and config; "
-                f"{_COMPILE_HINT}; later runs load it from the XLA cache)...",
-                flush=True,
-            )
-        tick = budget.now()
-        if compiled:
+        if not getattr(agent, "train_step_compiled", False):
+            loud = self.verbose >= 1 or announce
+            if loud:
+                print(
+                    f"R2I: compiling the train step (once per process and config; "
+                    f"{_COMPILE_HINT}; later runs load it from the XLA cache)...",
+                    flush=True,
+                )
+            tick = time.perf_counter()
+            self.train(1)
+            agent.train_step_compiled = True
+            if loud:
+                print(f"R2I: train step compiled and run in {time.perf_counter() - tick:.1f} s.")
+            gradient_steps -= 1
+        if gradient_steps:
+            tick = time.perf_counter()
             self.train(gradient_steps)
-            clock.trained(budget.now() - tick, gradient_steps)
-            return
-        self.train(1)
-        agent.train_step_compiled = True
-        if self.verbose >= 1 or announce:
-            print(f"R2I: train step compiled and run in {budget.now() - tick:.1f} s.", flush=True)
-        if gradient_steps > 1:
-            tick = budget.now()
-            self.train(gradient_steps - 1)
-            clock.trained(budget.now() - tick, gradient_steps - 1)
+            clock.trained(time.perf_counter() - tick, gradient_steps)
 
     def _report_estimate(self, clock: budget.LearnClock, env_steps_left: int) -> None:
         """Print the time left (verbose >= 1); warn when a paper preset on a CPU needs > 1 h."""

@@ -9,7 +9,6 @@ estimate of the wall time left.
 
 from __future__ import annotations
 
-import time
 from dataclasses import dataclass
 from typing import Any
 
@@ -161,7 +160,3 @@ class LearnClock:
             f"{env_steps_left:,} env steps ({per_train:.3g} s per train step, "
             f"{1e3 * per_act:.3g} ms per vector step)"
         )
-
-
-def now() -> float:
-    return time.perf_counter()
