@@ -408,7 +408,7 @@ def run_benchmark(
     finish: Callable[[dict[str, Any]], dict[str, Any]],
     plot: Callable[[dict[str, Any], pathlib.Path], None],
     steps: int | None = None,
-    seeds: int | None = None,
+    seeds: int | list[int] | None = None,
     r2i_train_ratio: float | None = None,
     command: str | None = None,
     extra: dict[str, Any] | None = None,
@@ -441,7 +441,7 @@ def run_benchmark(
     out = pathlib.Path(out)  # only once the plan's names are known good
     out.mkdir(parents=True, exist_ok=True)
     torch_threads = limit_torch_threads(1)
-    seed_list = list(range(seeds or plan["seeds"]))
+    seed_list = list(seeds) if isinstance(seeds, list) else list(range(seeds or plan["seeds"]))
     points = checkpoints(budget, plan["eval_every"])
     result: dict[str, Any] = {
         "benchmark": name,
@@ -594,12 +594,21 @@ def comma_list(text: str) -> list[str]:
     return [part.strip() for part in text.split(",") if part.strip()]
 
 
+def seed_arg(text: str) -> int | list[int]:
+    """``--seeds``: ``"3"`` is a count (seeds 0, 1, 2); ``"1,2"`` names the seeds."""
+    try:
+        return [int(s) for s in text.split(",")] if "," in text else int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"--seeds takes a count or a list like 1,2, not {text!r}")
+
+
 def add_run_arguments(parser: argparse.ArgumentParser, train_ratio_default: str) -> None:
     """Add ``--out``, ``--steps``, ``--seeds``, ``--r2i-train-ratio``, ``--tasks`` and
     ``--agents`` (agent benchmarks)."""
     parser.add_argument("--out", default=str(pathlib.Path(__file__).parent / "results"))
     parser.add_argument("--steps", type=int, default=None, help="env-step budget per run")
-    parser.add_argument("--seeds", type=int, default=None, help="seeds 0 .. K-1")
+    help = "K: seeds 0 .. K-1; or a comma-separated list of seeds, such as 1,2"
+    parser.add_argument("--seeds", type=seed_arg, default=None, help=help)
     help = f"R2I replayed steps per env step ({train_ratio_default})"
     parser.add_argument("--r2i-train-ratio", type=float, default=None, help=help)
     only = "comma-separated {} names: run only these of the mode's {}s"

@@ -162,7 +162,7 @@ def run(
     mode: str,
     out: str | os.PathLike[str],
     steps: int | None = None,
-    seeds: int | None = None,
+    seeds: int | list[int] | None = None,
     r2i_train_ratio: float | None = None,
     command: str | None = None,
     only_tasks: list[str] | None = None,
