@@ -26,7 +26,6 @@ import json
 import os
 import pathlib
 import sys
-import tempfile
 import time
 import warnings
 import zipfile
@@ -56,8 +55,10 @@ from stable_baselines3.common.vec_env import VecEnv, VecMonitor, is_vecenv_wrapp
 from stable_baselines3.common.vec_env import unwrap_vec_normalize as sb3_unwrap_vec_normalize
 from stable_baselines3.common.vec_env.patch_gym import _convert_space
 
-from r2i_agent import budget, safe_pickle
+from r2i_agent import budget, file_format, safe_pickle
 from r2i_agent.agent import Agent, TrainState
+from r2i_agent.atomic import atomic_write
+from r2i_agent.checks import check_finite_tree, check_observations
 from r2i_agent.config import PRESETS, R2IConfig, field_names, get_preset
 from r2i_agent.envs import resolve_env_id
 from r2i_agent.replay import SequenceReplay
@@ -77,7 +78,7 @@ __all__ = [
 SelfR2I = TypeVar("SelfR2I", bound="R2I")
 
 # Version of what ``save`` writes beyond SB3's own layout (the parameter groups below).
-SAVE_FORMAT = 1
+SAVE_FORMAT = 2
 # The parameter groups, each one ``<name>.pth`` member holding a flat name -> tensor dict.
 PARAM_GROUPS = ("world_model", "actor", "critic", "slow_critic", "optimizer", "training_state")
 # Where each group lives: TrainState fields, and the Learner's counters (all exact on resume).
@@ -464,6 +465,8 @@ class R2I(BaseAlgorithm):
         _init_setup_model: bool = True,
         **config_overrides: Any,
     ) -> None:
+        _check_face_arguments(seed, verbose, preset, stats_window_size, tensorboard_log)
+        _check_device_request(device)
         policy, env = self._split_policy_env(policy, env)
         venv = self._make_venv(env, n_envs, seed, verbose, monitor_wrapper)
         policy_class = self._resolve_policy(policy, venv)
@@ -710,6 +713,7 @@ class R2I(BaseAlgorithm):
             "_deterministic_key",
             "_carry_template",
             "_state_keys",
+            *file_format.JSON_KEYS,  # written as plain JSON in file_format.JSON_ENTRY instead
         ]
 
     def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
@@ -876,7 +880,7 @@ class R2I(BaseAlgorithm):
                 print(f"R2I: training for {total_timesteps:,} env steps ({source}).")
             if progress_bar is None:
                 progress_bar = True
-        elif not isinstance(total_timesteps, int | np.integer) or total_timesteps < 0:
+        elif not _is_int(total_timesteps) or total_timesteps < 0:
             raise TypeError(
                 f"total_timesteps must be a non-negative int or None, got {total_timesteps!r}."
             )
@@ -1108,6 +1112,8 @@ class R2I(BaseAlgorithm):
         else:
             batched = np.asarray(observation).reshape((-1, *space.shape))
         obs = obs_to_dict(self._agent, batched)
+        row = "observation" if vectorized else ""  # outside the space, or non-finite: error
+        check_observations(space, obs, "predict", row_name=row)
         dtypes = {k.name: k.dtype for k in self._agent.obs_spec.keys}
         obs = {name: np.asarray(value, dtypes[name]) for name, value in obs.items()}
         return obs, vectorized, len(next(iter(obs.values())))
@@ -1156,14 +1162,23 @@ class R2I(BaseAlgorithm):
         :param exclude: attribute names to leave out, in addition to the default ones.
         :param include: attribute names to save although excluded by default.
         """
-        if not isinstance(path, str | os.PathLike):
-            super().save(path, exclude=exclude, include=include)
-            return
-        target = pathlib.Path(path)
-        if target.suffix == "":
-            target = target.with_name(target.name + ".zip")
-        target.parent.mkdir(parents=True, exist_ok=True)
-        _atomic_write(target, lambda f: super(R2I, self).save(f, exclude=exclude, include=include))
+        alias = self.policy_class.__name__
+        encoded = file_format.encode_entries(
+            self.__dict__, alias if alias in self.policy_aliases else "auto"
+        )
+        setattr(self, file_format.JSON_ENTRY, encoded)
+        try:
+            if not isinstance(path, str | os.PathLike):
+                super().save(path, exclude=exclude, include=include)
+                return
+            target = pathlib.Path(path)
+            if target.suffix == "":
+                target = target.with_name(target.name + ".zip")
+            target.parent.mkdir(parents=True, exist_ok=True)
+            save = super().save
+            atomic_write(target, lambda f: save(f, exclude=exclude, include=include))
+        finally:
+            delattr(self, file_format.JSON_ENTRY)
 
     def set_parameters(
         self,
@@ -1184,6 +1199,7 @@ class R2I(BaseAlgorithm):
             source = _path_name(load_path_or_dict)
             archive = _check_archive(load_path_or_dict)
             _, params, _, _ = _read_zip(archive, device=device, load_data=False)
+        check_finite_tree(params, f"parameters from {source}")
         unknown = sorted(set(params) - set(PARAM_GROUPS))
         if unknown:
             raise ValueError(
@@ -1252,6 +1268,7 @@ class R2I(BaseAlgorithm):
             path, device=device, custom_objects=custom_objects,
             print_system_info=print_system_info, allow_pickle=allow_pickle,
         )  # fmt: skip
+        check_finite_tree(params or {}, f"R2I model from {name}")
         for key in ("observation_space", "action_space"):
             if key in refused:
                 raise ValueError(
@@ -1292,7 +1309,7 @@ class R2I(BaseAlgorithm):
             data["n_envs"] = env.num_envs
         elif "env" in data:
             env = data["env"]
-        policy = data.get("policy_class", "auto")
+        policy = data.pop("policy_class", "auto")  # an alias (format 2) or the class
         model = cls(policy=policy, env=env, device=device, _init_setup_model=False)
         model.__dict__.update(data)
         config_fields = field_names()
@@ -1406,8 +1423,43 @@ def _episode_starts(episode_start: Any, n: int) -> np.ndarray:
     return starts
 
 
+def _check_device_request(device: Any) -> str:
+    """``device`` as text, or ``ValueError`` unless it is 'auto', 'cpu', 'cuda' or 'cuda:N'
+    (strings or ``torch.device``), checked before torch or JAX parse it."""
+    if not isinstance(device, str | th.device):
+        raise TypeError(f"device must be a string or torch.device, got {type(device).__name__}.")
+    kind, colon, index = str(device).lower().partition(":")
+    if kind not in ("auto", "cpu", "cuda", "gpu") or (colon and not index.isdigit()):
+        raise ValueError(f"Unknown device {device!r}: R2I runs on 'auto', 'cpu' or 'cuda[:N]'.")
+    return str(device)
+
+
+def _check_face_arguments(
+    seed: Any, verbose: Any, preset: Any, stats_window_size: Any, tensorboard_log: Any
+) -> None:
+    """``TypeError`` naming the argument, for the constructor's own (non-config) arguments."""
+    checks = {
+        "seed": (seed, seed is None or _is_int(seed), "None or an int"),
+        "verbose": (verbose, _is_int(verbose), "an int (0, 1 or 2)"),
+        "preset": (preset, preset is None or isinstance(preset, str), "None or a preset name"),
+        "stats_window_size": (stats_window_size, _is_int(stats_window_size), "an int"),
+        "tensorboard_log": (
+            tensorboard_log,
+            tensorboard_log is None or isinstance(tensorboard_log, str | os.PathLike),
+            "None or a folder path",
+        ),
+    }
+    for name, (value, ok, kind) in checks.items():
+        if not ok:
+            raise TypeError(f"{name} must be {kind}, got {value!r} ({type(value).__name__}).")
+
+
+def _is_int(value: Any) -> bool:
+    return isinstance(value, int | np.integer) and not isinstance(value, bool)
+
+
 def _jax_device(request: str) -> jax.Device:
-    text = request.lower()
+    text = _check_device_request(request).lower()
     kind, _, index = text.partition(":")
     if kind == "auto":
         return jax.devices()[0]
@@ -1432,25 +1484,6 @@ def _with_suffix(path: str | os.PathLike[str], suffix: str) -> str:
         raise TypeError(f"Expected a file path, got {type(path).__name__}.")
     text = os.fspath(path)
     return text if pathlib.Path(text).suffix else text + suffix
-
-
-def _atomic_write(target: pathlib.Path, write: Any) -> None:
-    """Call ``write(file)`` on a temp file next to ``target``, then move it over ``target``."""
-    fd, tmp = tempfile.mkstemp(dir=target.parent, prefix=f".{target.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as file:
-            write(file)
-            file.flush()
-            os.fsync(file.fileno())
-        # mkstemp makes the file 0600; give it the mode a plain open() would have.
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)
-        os.replace(tmp, target)
-    except BaseException:
-        with contextlib.suppress(OSError):
-            os.unlink(tmp)
-        raise
 
 
 def _check_archive(path: Any) -> Any:
@@ -1534,6 +1567,8 @@ def _read_zip(
             if position is not None:
                 path.seek(position)
             data, refused = safe_pickle.read_data(text, custom_objects, allow_pickle)
+            data = file_format.decode_entries(data)  # format 2: the plain-JSON attributes
+            data.update(custom_objects or {})  # which still replace what the file holds
         _, params, variables = load_from_zip_file(path, load_data=False, **kwargs)
         return data, params, variables, refused
     except Exception as error:  # torch/pickle errors from a damaged .pth, zip errors...

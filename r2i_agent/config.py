@@ -8,6 +8,8 @@ state_size=64)`` reaches any field by its name.
 from __future__ import annotations
 
 import dataclasses
+import numbers
+import typing
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -115,6 +117,8 @@ class R2IConfig:
     preset: str = "small-memory"
 
     def __post_init__(self) -> None:
+        for part in (self, self.world_model, self.actor_critic, self.world_model.ssm):
+            _check_field_types(part)
         checks = {
             "batch_size": self.batch_size >= 1,
             "batch_length": self.batch_length >= 2,
@@ -224,6 +228,34 @@ class R2IConfig:
             actor_critic=ActorCriticConfig(**data["actor_critic"]),
             **{k: v for k, v in data.items() if k not in ("world_model", "actor_critic")},
         )
+
+
+def _check_field_types(config: Any) -> None:
+    """Raise ``TypeError`` for a field whose value has the wrong type (``batch_size=2.5``,
+    ``units="16"``, ``train_ratio=True``); store numpy scalars as Python ones, ints given for
+    floats as floats. Nested config fields are checked by their own call."""
+    hints = typing.get_type_hints(type(config))
+    for f in dataclasses.fields(config):
+        if f.name in _DATACLASS_FIELDS:
+            continue
+        want, value = hints[f.name], getattr(config, f.name)
+        is_bool = isinstance(value, bool) or type(value).__name__ == "bool_"
+        if want is int:
+            ok, kind = isinstance(value, numbers.Integral) and not is_bool, "an int"
+            value = int(value) if ok else value
+        elif want is float:
+            ok, kind = isinstance(value, numbers.Real) and not is_bool, "a number"
+            value = float(value) if ok else value
+        elif want is bool:
+            ok, kind = is_bool, "True or False"
+            value = bool(value) if ok else value
+        elif want is str or typing.get_origin(want) is Literal:
+            ok, kind = isinstance(value, str), "a string"
+        else:  # pragma: no cover - a new field type: teach this check about it
+            raise TypeError(f"{type(config).__name__}.{f.name} has unchecked type {want}.")
+        if not ok:
+            raise TypeError(f"{f.name} must be {kind}, got {value!r} ({type(value).__name__}).")
+        object.__setattr__(config, f.name, value)
 
 
 def field_names(config_type: type = R2IConfig) -> set[str]:

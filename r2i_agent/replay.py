@@ -18,14 +18,14 @@ at ``o_t``, the flags, and the action chosen at ``o_t``.
 
 from __future__ import annotations
 
-import contextlib
 import json
 import os
-import tempfile
 from collections.abc import Mapping
 from typing import Any
 
 import numpy as np
+
+from r2i_agent.atomic import atomic_write
 
 __all__ = ["SequenceReplay"]
 
@@ -381,9 +381,9 @@ class SequenceReplay:
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the buffer to ``path`` (exactly that name) as an ``.npz`` archive, atomically.
 
-        The archive is written to a temp file in the same directory, fsynced, then moved over
-        ``path`` with ``os.replace``; if writing fails, an existing file at ``path`` is untouched.
-        No pickle is used.
+        :func:`r2i_agent.atomic.atomic_write`: a temp file in the same directory, fsynced, moved
+        over ``path`` with ``os.replace``, the folder fsynced; if writing fails, an existing file
+        at ``path`` is untouched and no temp file is left. No pickle is used.
         """
         path = os.fspath(path)
         state = self._state(copy=False)
@@ -397,26 +397,7 @@ class SequenceReplay:
         }
         for i, key in enumerate(keys):
             arrays[f"data_{i:04d}"] = state["data"][key]
-        directory = os.path.dirname(os.path.abspath(path))
-        fd, tmp = tempfile.mkstemp(
-            dir=directory, prefix=f".{os.path.basename(path)}.", suffix=".tmp"
-        )
-        try:
-            with os.fdopen(fd, "wb") as f:
-                np.savez(f, **arrays)
-                f.flush()
-                os.fsync(f.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            with contextlib.suppress(OSError):
-                os.unlink(tmp)
-            raise
-        with contextlib.suppress(OSError):  # make the rename itself durable (POSIX)
-            dir_fd = os.open(directory, os.O_RDONLY)
-            try:
-                os.fsync(dir_fd)
-            finally:
-                os.close(dir_fd)
+        atomic_write(path, lambda f: np.savez(f, **arrays))
 
     @classmethod
     def load(cls, path: str | os.PathLike[str]) -> SequenceReplay:

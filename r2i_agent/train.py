@@ -8,8 +8,10 @@ is what the ``R2I`` face drives.
 
 from __future__ import annotations
 
+import collections
 import contextlib
 import copy
+import warnings
 from collections.abc import Callable
 from typing import Any
 
@@ -18,10 +20,16 @@ import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
 from r2i_agent.agent import FLAG_KEYS, Agent, TrainState
+from r2i_agent.checks import check_observations, check_rewards
 from r2i_agent.config import R2IConfig
 from r2i_agent.replay import SequenceReplay
 from r2i_agent.spaces import from_env_action, to_env_action
 from r2i_agent.wrappers.episode import StepRecord, VecEpisodeTracker
+
+SKIP_WINDOW = 100
+"""Updates over which :meth:`Learner.train` watches the share skipped as non-finite."""
+SKIP_MIN_UPDATES = 20
+SKIP_WARN_FRACTION = 0.1
 
 
 def obs_to_dict(agent: Agent, obs: Any) -> dict[str, np.ndarray]:
@@ -63,6 +71,8 @@ class Learner:
         self.episode_start = np.ones(self.n_envs, bool)
         self.carry = self.agent.initial_carry(self.n_envs)
         self.last_metrics: dict[str, float] = {}
+        self.recent_skips: collections.deque[tuple[int, int]] = collections.deque()
+        self.skip_warned = False
 
     # ------------------------------------------------------------------ env side
     def reset(self, obs: Any = None) -> None:
@@ -73,6 +83,7 @@ class Learner:
         """
         if obs is None:
             obs = self.venv.reset()
+        self.check(obs)
         out = self.tracker.reset(obs)
         self.obs, self.episode_start = out.obs, out.episode_start
         self.carry = self.agent.initial_carry(self.n_envs)
@@ -100,6 +111,7 @@ class Learner:
         """One vector step: act, step the VecEnv, store the records. Returns the VecEnv output."""
         action = self.act(random)
         new_obs, rewards, dones, infos = self.venv.step(to_env_action(self.agent.act_spec, action))
+        self.check(new_obs, rewards, dones, infos)
         out = self.tracker.step(new_obs, rewards, dones, infos)
         dummy = np.zeros(self.agent.action_shape, self.agent.action_dtype)
         for i, env_records in enumerate(out.records):
@@ -109,7 +121,31 @@ class Learner:
         self.env_steps += self.n_envs
         return new_obs, rewards, dones, infos
 
+    def check(
+        self,
+        obs: Any,
+        rewards: np.ndarray | None = None,
+        dones: np.ndarray | None = None,
+        infos: list[dict] | None = None,
+    ) -> None:
+        """Refuse a VecEnv output before any of it reaches replay (:mod:`r2i_agent.checks`):
+        an observation (or terminal observation) outside the space, or non-finite, or a
+        non-finite reward is a ``ValueError`` naming the vector step (counted from 1 over the
+        model's life, or ``reset``) and the env index."""
+        space = self.agent.observation_space
+        where = "reset" if rewards is None else f"vector step {self.env_steps // self.n_envs + 1}"
+        check_observations(space, obs_to_dict(self.agent, obs), where)
+        if rewards is not None:
+            check_rewards(rewards, where)
+        for i in np.flatnonzero(np.asarray(dones)) if dones is not None else ():
+            final = (infos or [{}] * self.n_envs)[i].get("terminal_observation")
+            if final is not None:
+                one = jax.tree.map(lambda x: np.asarray(x)[None], final)
+                check_observations(space, obs_to_dict(self.agent, one), f"{where} (the "
+                                   f"terminal observation), env {i}", row_name="")  # fmt: skip
+
     def store(self, env_index: int, record: StepRecord, action: np.ndarray) -> None:
+        """Add one env's step to replay (checked as it left the env, :meth:`check`)."""
         obs = record.obs if self.agent.obs_spec.is_dict else {"obs": record.obs}
         step = {k.name: np.asarray(obs[k.name], k.dtype) for k in self.agent.obs_spec.keys}
         step["action"] = np.asarray(action, self.agent.action_dtype)
@@ -134,15 +170,48 @@ class Learner:
         return due
 
     def train(self, steps: int) -> dict[str, float]:
-        """Run ``steps`` jitted train steps on fresh replay batches."""
+        """Run ``steps`` jitted train steps on fresh replay batches (and warn, see
+        :meth:`_watch_skips`, when many of the recent ones were skipped as non-finite)."""
         metrics = None
+        skipped_before = np.asarray(self.state.skipped)  # (read now: train_step donates state)
         for _ in range(steps):
             batch = self.replay.sample(self.config.batch_size, self.config.batch_length)
             self.state, metrics = self.agent.train_step(self.state, batch, self.next_key())
             self.train_steps += 1
         if metrics is not None:
             self.last_metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
+            self._watch_skips(steps, np.asarray(self.state.skipped) - skipped_before)
         return self.last_metrics
+
+    def _watch_skips(self, steps: int, skipped: np.ndarray) -> None:
+        """Warn once when more than ``SKIP_WARN_FRACTION`` of the last ``SKIP_WINDOW`` updates
+        were skipped for non-finite values (again only after the share fell back below it).
+
+        ``skipped`` counts this call's dropped world-model, actor and critic updates; an update
+        counts as skipped if any part was (at least ``max(skipped)`` of ``steps``).
+        """
+        recent = self.recent_skips
+        recent.append((steps, int(np.max(skipped))))
+        while sum(n for n, _ in recent) - recent[0][0] >= SKIP_WINDOW:
+            recent.popleft()  # keep the last SKIP_WINDOW updates (or the last call's)
+        updates, dropped = (sum(column) for column in zip(*recent))
+        share = dropped / max(updates, 1)
+        if updates >= SKIP_MIN_UPDATES and share > SKIP_WARN_FRACTION:
+            if not self.skip_warned:
+                self.skip_warned = True
+                warnings.warn(
+                    f"R2I skipped {dropped} of its last {updates} updates because their "
+                    "losses or gradients were not finite (train/skipped_updates counts them). "
+                    "Likely causes: NaN or inf in the observations or rewards (replay checks "
+                    "them as they enter, so look at values changed after that, e.g. by a "
+                    "wrapper around the model), a learning rate too high for the model, or "
+                    "rewards too large for the reward head (try preset='cpu' or smaller "
+                    "model_lr). Learning is not progressing while updates are skipped.",
+                    RuntimeWarning,
+                    stacklevel=3,
+                )
+        else:
+            self.skip_warned = False
 
     def learn(
         self, total_steps: int, on_step: Callable[[Learner, tuple], bool] | None = None

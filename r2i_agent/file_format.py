@@ -1,0 +1,185 @@
+"""Plain-JSON encodings of what SB3 would pickle into a model file's ``data`` (format 2).
+
+SB3's ``save`` pickles every attribute that ``json.dumps`` cannot write: the spaces, the policy
+class, the last observation and the episode-info deques. Since format 2 R2I writes those as
+the plain JSON below, in one ``data`` entry (:data:`JSON_ENTRY`), so a file that R2I wrote
+holds no pickle at all; loading it needs no unpickling (issue 20, item 1). Files of format 1
+(pickled entries) are read by the restricted unpickler of :mod:`r2i_agent.safe_pickle`.
+
+Space schema (``{"type": ...}`` plus the fields below; bounds as lists, with ``"inf"`` and
+``"-inf"`` for unbounded entries, since JSON has no infinity):
+
+* ``Box``: ``low``, ``high``, ``shape``, ``dtype``;
+* ``Discrete``: ``n``, ``start``;
+* ``MultiDiscrete``: ``nvec``, ``start``, ``dtype``;
+* ``MultiBinary``: ``n`` (an int or a list);
+* ``Dict``: ``spaces``, an object of sub-spaces (in order).
+
+Arrays: ``{"dtype": "float32", "shape": [...], "base64": "<C-order bytes>"}`` (numeric dtypes
+only); a dict of arrays for dict observations.
+"""
+
+from __future__ import annotations
+
+import base64
+import collections
+from collections.abc import Mapping
+from typing import Any
+
+import numpy as np
+from gymnasium import spaces
+
+__all__ = [
+    "JSON_ENTRY",
+    "JSON_KEYS",
+    "array_from_json",
+    "array_to_json",
+    "decode_entries",
+    "encode_entries",
+    "space_from_json",
+    "space_to_json",
+]
+
+JSON_ENTRY = "_r2i_json"
+"""The ``data`` entry that holds the JSON-encoded attributes."""
+JSON_KEYS = (
+    "observation_space",
+    "action_space",
+    "policy_class",
+    "_last_obs",
+    "_last_episode_starts",
+    "_last_original_obs",
+    "ep_info_buffer",
+    "ep_success_buffer",
+)
+"""Attributes written in :data:`JSON_ENTRY` instead of SB3's pickles."""
+
+
+def _bounds(values: np.ndarray) -> list:
+    flat = np.asarray(values, np.float64).reshape(-1)
+    return [x if np.isfinite(x) else ("inf" if x > 0 else "-inf") for x in flat.tolist()]
+
+
+def _unbounds(values: list, shape: tuple[int, ...]) -> np.ndarray:
+    return np.array([float(x) for x in values], np.float64).reshape(shape)
+
+
+def space_to_json(space: spaces.Space) -> dict[str, Any]:
+    """The JSON schema of ``space`` (Box, Discrete, MultiDiscrete, MultiBinary, Dict)."""
+    if isinstance(space, spaces.Box):
+        return {"type": "Box", "low": _bounds(space.low), "high": _bounds(space.high),
+                "shape": list(space.shape), "dtype": str(space.dtype)}  # fmt: skip
+    if isinstance(space, spaces.Discrete):
+        return {"type": "Discrete", "n": int(space.n), "start": int(space.start)}
+    if isinstance(space, spaces.MultiDiscrete):
+        return {"type": "MultiDiscrete", "nvec": np.asarray(space.nvec).tolist(),
+                "start": np.asarray(space.start).tolist(), "dtype": str(space.dtype)}  # fmt: skip
+    if isinstance(space, spaces.MultiBinary):
+        n = space.n
+        return {"type": "MultiBinary", "n": int(n) if np.ndim(n) == 0 else list(n)}
+    if isinstance(space, spaces.Dict):
+        return {"type": "Dict", "spaces": {k: space_to_json(s) for k, s in space.spaces.items()}}
+    raise TypeError(f"Cannot write {space!r} to a model file: no JSON schema for it.")
+
+
+def space_from_json(data: Any) -> spaces.Space:
+    """The space :func:`space_to_json` wrote; ``ValueError`` for anything else."""
+    try:
+        kind = data["type"]
+        if kind == "Box":
+            shape = tuple(int(x) for x in data["shape"])
+            dtype = np.dtype(data["dtype"])
+            low, high = _unbounds(data["low"], shape), _unbounds(data["high"], shape)
+            return spaces.Box(low.astype(dtype), high.astype(dtype), shape, dtype)
+        if kind == "Discrete":
+            return spaces.Discrete(int(data["n"]), start=int(data["start"]))
+        if kind == "MultiDiscrete":
+            dtype = np.dtype(data["dtype"])
+            return spaces.MultiDiscrete(
+                np.array(data["nvec"], dtype), dtype=dtype, start=np.array(data["start"], dtype)
+            )
+        if kind == "MultiBinary":
+            n = data["n"]
+            return spaces.MultiBinary(int(n) if isinstance(n, int) else [int(x) for x in n])
+        if kind == "Dict":
+            return spaces.Dict({k: space_from_json(s) for k, s in data["spaces"].items()})
+    except (KeyError, TypeError, ValueError) as error:
+        raise ValueError(f"not a valid space schema ({type(error).__name__}: {error})") from None
+    raise ValueError(f"unknown space type {kind!r}")
+
+
+def array_to_json(array: Any) -> Any:
+    """A numeric array (or a dict of them, or None) as JSON; see the module docstring."""
+    if array is None:
+        return None
+    if isinstance(array, Mapping):
+        return {k: array_to_json(v) for k, v in array.items()}
+    array = np.ascontiguousarray(array)
+    if array.dtype.kind not in "biuf":
+        raise TypeError(f"Cannot write a {array.dtype} array to a model file.")
+    return {"dtype": str(array.dtype), "shape": list(array.shape),
+            "base64": base64.b64encode(array.tobytes()).decode("ascii")}  # fmt: skip
+
+
+def array_from_json(data: Any) -> Any:
+    """The array (or dict of arrays, or None) :func:`array_to_json` wrote."""
+    if data is None:
+        return None
+    if "base64" not in data:
+        return {k: array_from_json(v) for k, v in data.items()}
+    dtype = np.dtype(data["dtype"])
+    if dtype.kind not in "biuf":
+        raise ValueError(f"array of dtype {dtype} in a model file")
+    raw = base64.b64decode(data["base64"], validate=True)
+    return np.frombuffer(raw, dtype).reshape([int(x) for x in data["shape"]]).copy()
+
+
+def _plain(value: Any) -> Any:
+    """An episode-info entry with numpy scalars as Python ones."""
+    if isinstance(value, Mapping):
+        return {str(k): _plain(v) for k, v in value.items()}
+    return value.item() if isinstance(value, np.generic) else value
+
+
+def encode_entries(attributes: Mapping[str, Any], policy_alias: str) -> dict[str, Any]:
+    """The :data:`JSON_KEYS` of a model's ``attributes`` (``__dict__``) as one JSON object."""
+    return {
+        "observation_space": space_to_json(attributes["observation_space"]),
+        "action_space": space_to_json(attributes["action_space"]),
+        "policy_class": policy_alias,
+        "_last_obs": array_to_json(attributes.get("_last_obs")),
+        "_last_episode_starts": array_to_json(attributes.get("_last_episode_starts")),
+        "_last_original_obs": array_to_json(attributes.get("_last_original_obs")),
+        "ep_info_buffer": [_plain(x) for x in attributes.get("ep_info_buffer") or ()],
+        "ep_success_buffer": [_plain(x) for x in attributes.get("ep_success_buffer") or ()],
+    }
+
+
+def decode_entries(data: dict[str, Any]) -> dict[str, Any]:
+    """``data`` with its :data:`JSON_ENTRY` (if any) decoded back into the attributes.
+
+    :raises ValueError: if the entry is malformed (the message says which attribute).
+    """
+    encoded = data.pop(JSON_ENTRY, None)
+    if encoded is None:
+        return data
+    if not isinstance(encoded, dict):
+        raise ValueError(f"its {JSON_ENTRY!r} entry is not a JSON object")
+    window = int(data.get("_stats_window_size", 100))
+    decoders = {
+        "observation_space": space_from_json,
+        "action_space": space_from_json,
+        "policy_class": str,
+        "_last_obs": array_from_json,
+        "_last_episode_starts": array_from_json,
+        "_last_original_obs": array_from_json,
+        "ep_info_buffer": lambda v: collections.deque(v, maxlen=window),
+        "ep_success_buffer": lambda v: collections.deque(v, maxlen=window),
+    }
+    for key, decode in decoders.items():
+        if key in encoded:
+            try:
+                data[key] = decode(encoded[key])
+            except (KeyError, TypeError, ValueError) as error:
+                raise ValueError(f"its {key} entry is malformed ({error})") from None
+    return data
