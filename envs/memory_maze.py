@@ -12,6 +12,8 @@ Ids (``shared/reference/env_specs.md`` §3):
 Actions are ``Discrete(6)`` (noop, forward, left, right, forward+left, forward+right). Episodes
 last 1000/2000/3000/4000 steps and always end by truncation (``truncated=True``; the dm_env
 discount stays 1). ``reset(seed=s)`` rebuilds the task with ``seed=s``, so a seed fixes the maze.
+Stepping before ``reset`` or after the truncation raises the shared ``ResetNeededError``, and
+actions go through the shared check of :mod:`r2i_agent.envs._checks`.
 
 ``memory_maze/__init__.py`` imports the old ``gym``. :func:`import_memory_maze_tasks` imports
 ``memory_maze.tasks`` with a stub ``gym`` placed in ``sys.modules`` for that one import only and
@@ -32,6 +34,7 @@ import types
 from typing import Any
 
 import numpy as np
+from r2i_agent.envs._checks import EdgeGuard
 from r2i_agent.wrappers.dm_env import DmEnvToGymnasium
 
 NAMESPACE = "r2i"
@@ -75,7 +78,10 @@ def register_memory_maze() -> None:
 
     for env_id, kwargs, _ in memory_maze_envs():
         if env_id not in gym.registry:
-            gym.register(id=env_id, entry_point=ENTRY_POINT, kwargs=dict(kwargs))
+            # Our own guard refuses a step before reset (see r2i_agent.envs._checks).
+            gym.register(
+                id=env_id, entry_point=ENTRY_POINT, kwargs=dict(kwargs), order_enforce=False
+            )
 
 
 def _probe_gl(backend: str) -> bool:
@@ -181,7 +187,7 @@ def make_memory_maze_task(size: str, *, extra_obs: bool = False, seed: int | Non
     return factory(image_only_obs=True, seed=seed)
 
 
-class MemoryMazeEnv(DmEnvToGymnasium):
+class MemoryMazeEnv(EdgeGuard, DmEnvToGymnasium):
     """A Memory Maze task as a ``gymnasium.Env`` (see the module docstring).
 
     :param size: ``"9x9"``, ``"11x11"``, ``"13x13"`` or ``"15x15"``.
@@ -225,8 +231,9 @@ class MemoryMazeEnv(DmEnvToGymnasium):
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
     ) -> tuple[Any, dict[str, Any]]:
         obs, info = super().reset(seed=seed, options=options)
+        self._guard_reset()
         return self._remember(obs), info
 
     def step(self, action: Any) -> tuple[Any, float, bool, bool, dict[str, Any]]:
-        obs, reward, terminated, truncated, info = super().step(action)
-        return self._remember(obs), reward, terminated, truncated, info
+        obs, reward, terminated, truncated, info = super().step(self._guard_step(action))
+        return self._guard_result(self._remember(obs), reward, terminated, truncated, info)

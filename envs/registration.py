@@ -215,7 +215,14 @@ def register_envs() -> None:
     for env in bundled_envs():
         if env.env_id in gym.registry:
             continue
-        gym.register(id=env.env_id, entry_point=env.entry_point, kwargs=dict(env.kwargs))
+        # order_enforce=False: the env's own guard (r2i_agent.envs._checks) refuses a step
+        # before reset with the same ResetNeededError as after an episode end.
+        gym.register(
+            id=env.env_id,
+            entry_point=env.entry_point,
+            kwargs=dict(env.kwargs),
+            order_enforce=False,
+        )
     from r2i_agent.envs.memory_maze import register_memory_maze
 
     register_memory_maze()
@@ -230,6 +237,17 @@ def register_envs() -> None:
 def bundled_ids() -> list[str]:
     """The registered ids, in table order."""
     return [env.env_id for env in bundled_envs()]
+
+
+def registered_ids() -> list[str]:
+    """Every id :func:`register_envs` registers: the table, Memory Maze, DMC, then Atari."""
+    from r2i_agent.envs.memory_maze import memory_maze_envs
+    from r2i_agent.wrappers.atari import ATARI_100K, atari_id
+    from r2i_agent.wrappers.dmc import dmc_ids
+
+    register_envs()
+    maze = [env_id for env_id, _, _ in memory_maze_envs()]
+    return [*bundled_ids(), *maze, *dmc_ids(), *(atari_id(game) for game in ATARI_100K)]
 
 
 def resolve_env_id(name: str) -> str:

@@ -5,6 +5,13 @@ Each agent sees a private cue bit at ``t = 0`` only (``obs = [cue, cue_visible, 
 step an agent earns ``+1`` for outputting its cue (action ``0``/``1``) and ``-1`` otherwise,
 and then *terminates* (it leaves ``env.agents`` early). An agent still waiting when
 ``max_steps`` is reached is *truncated*. Other steps pay ``0``.
+
+Edges, as for every bundled env (:mod:`r2i_agent.envs._checks`), in PettingZoo's parallel
+convention: ``step`` takes one action for each agent of ``env.agents`` (the live ones), each
+checked against ``action_space(agent)``; a missing live agent, an agent that is done or unknown,
+or an invalid action raises ``InvalidActionError`` (a ``ValueError``) before anything changes.
+Stepping before ``reset`` or once every agent is done (``env.agents == []``) raises
+``ResetNeededError`` (a ``RuntimeError``).
 """
 
 from __future__ import annotations
@@ -14,6 +21,13 @@ from typing import Any, ClassVar
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
+from r2i_agent.envs._checks import (
+    NEVER_RESET,
+    InvalidActionError,
+    ResetNeededError,
+    check_action,
+    reset_needed_message,
+)
 
 
 class TwoAgentMemory(ParallelEnv):
@@ -35,6 +49,7 @@ class TwoAgentMemory(ParallelEnv):
         self._rng = np.random.default_rng()
         self._cue: dict[str, int] = {}
         self._t = 0
+        self._ever_reset = False
 
     def observation_space(self, agent: str) -> spaces.Space:
         return self._obs_space
@@ -53,16 +68,40 @@ class TwoAgentMemory(ParallelEnv):
         if seed is not None:
             self._rng = np.random.default_rng(seed)
         self.agents = list(self.possible_agents)
+        self._ever_reset = True
         self._t = 0
         self._cue = {a: int(self._rng.integers(2)) for a in self.agents}
         return {a: self._obs(a) for a in self.agents}, {a: {} for a in self.agents}
 
+    def _checked_actions(self, actions: Any) -> dict[str, int]:
+        """One checked action per live agent, or raise (see the module docstring)."""
+        label = type(self).__name__
+        if not self.agents:
+            phase = "after every agent's episode ended" if self._ever_reset else NEVER_RESET
+            raise ResetNeededError(reset_needed_message(label, phase))
+        if not isinstance(actions, dict):
+            raise InvalidActionError(
+                f"Invalid actions {actions!r} for {label}: expected a dict agent -> action "
+                f"for the live agents {self.agents}."
+            )
+        missing = [a for a in self.agents if a not in actions]
+        extra = [a for a in actions if a not in self.agents]
+        if missing or extra:
+            raise InvalidActionError(
+                f"Invalid actions for {label}: expected one action for each live agent "
+                f"{self.agents}; missing {missing}, not live {extra}."
+            )
+        return {
+            a: check_action(self.action_space(a), actions[a], f"{label} agent {a!r}")
+            for a in self.agents
+        }
+
     def step(self, actions: dict[str, Any]) -> tuple[dict, dict, dict, dict, dict]:
-        acting = [a for a in self.agents if a in actions]
+        checked = self._checked_actions(actions)
+        acting = list(self.agents)
         queried = {a: self._t == self._query[a] for a in acting}
         rewards = {
-            a: (1.0 if int(actions[a]) == self._cue[a] else -1.0) if queried[a] else 0.0
-            for a in acting
+            a: (1.0 if checked[a] == self._cue[a] else -1.0) if queried[a] else 0.0 for a in acting
         }
         self._t += 1
         terminations = {a: queried[a] for a in acting}

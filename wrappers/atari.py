@@ -8,6 +8,9 @@ the max over the last two frames, and resizes to 64x64 (area resampling, as Drea
 ``grayscale=True``. ``noops=N`` takes 0..N random no-op steps at reset (DreamerV3: 0). Life
 loss does not end episodes; the ALE time limit (108k frames) gives ``truncated=True``.
 The minimal action set is the default (``full_action_space=True`` for DreamerV3's 18).
+The outermost layer is the bundled envs' shared guard (``r2i_agent.envs._checks``): stepping
+before ``reset`` or after the episode ended raises ``ResetNeededError``, and actions must be
+integers of the action space (no float, ``None`` or out-of-range action reaches the ALE).
 
 Registration is lazy: ``ale_py`` is imported only when an env is made. The ids cover the
 Atari 100K games (:data:`ATARI_100K`); :func:`atari_id` registers any other game on demand.
@@ -139,6 +142,8 @@ def make_atari(
     **ale_kwargs: Any,
 ) -> gym.Env:
     """``ALE/<game>-v5`` with DreamerV3's preprocessing (see the module docstring)."""
+    from r2i_agent.envs._checks import EdgeGuardWrapper
+
     _ensure_ale()
     env = gym.make(
         f"ALE/{game}-v5",
@@ -148,7 +153,8 @@ def make_atari(
         render_mode=render_mode,
         **ale_kwargs,
     )
-    return DreamerAtari(env, repeat=repeat, size=(size, size), grayscale=grayscale, noops=noops)
+    dreamer = DreamerAtari(env, repeat=repeat, size=(size, size), grayscale=grayscale, noops=noops)
+    return EdgeGuardWrapper(dreamer)
 
 
 def atari_id(game: str) -> str:
@@ -159,7 +165,8 @@ def atari_id(game: str) -> str:
     name = match.group(1)
     env_id = f"{NAMESPACE}/atari-{name}-v0"
     if env_id not in gym.registry:
-        gym.register(id=env_id, entry_point=ENTRY_POINT, kwargs={"game": name})
+        # order_enforce=False: make_atari's EdgeGuardWrapper refuses a step before reset.
+        gym.register(id=env_id, entry_point=ENTRY_POINT, kwargs={"game": name}, order_enforce=False)
     return env_id
 
 

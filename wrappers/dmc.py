@@ -11,7 +11,10 @@ Registered ids (lazily: nothing here imports mujoco, dm_control or shimmy until 
 Both repeat each action 2 times (``action_repeat=``), summing the rewards and stopping early
 at the end of an episode, so the dm_control time limit of 1000 physics-control steps becomes
 500 agent steps, still reported as ``truncated=True``. ``reset(seed=...)`` reseeds the task's
-random state (shimmy's ``DmControlCompatibilityV0`` only reseeds its own ``np_random``).
+random state (shimmy's ``DmControlCompatibilityV0`` only reseeds its own ``np_random``). The
+outermost layer is the bundled envs' shared guard (``r2i_agent.envs._checks``): stepping before
+``reset`` or after the truncation raises ``ResetNeededError`` (dm_control would silently start
+a new episode), and actions must be finite, of the action shape and inside ``[-1, 1]``.
 
 :func:`register_dmc` also registers shimmy's own ``dm_control/<domain>-<task>-v0`` ids for
 :data:`DMC_TASKS` as lazy placeholders when shimmy has not been imported yet, so that
@@ -213,13 +216,15 @@ def make_dmc(
         if render_mode not in (None, "rgb_array"):
             raise ValueError(f"Pixel DMC envs render to 'rgb_array', got {render_mode!r}.")
         render_mode = "rgb_array"
+    from r2i_agent.envs._checks import EdgeGuardWrapper
+
     env: gym.Env = _shimmy_suite_env(domain, task, render_mode, render_kwargs, task_kwargs)
     env = SeedDmcTask(env)
     if pixels:
         env = gym.wrappers.AddRenderObservation(env, render_only=True)
     elif flatten:
         env = FlattenDictObservation(env)
-    return ActionRepeat(env, action_repeat)
+    return EdgeGuardWrapper(ActionRepeat(env, action_repeat))
 
 
 # --------------------------------------------------------------------------- registration
@@ -242,6 +247,7 @@ def register_dmc() -> None:
                     id=env_id,
                     entry_point=ENTRY_POINT,
                     kwargs={"domain": domain, "task": task, "pixels": pixels},
+                    order_enforce=False,  # make_dmc's EdgeGuardWrapper refuses it instead
                 )
         shimmy_id = f"dm_control/{domain}-{task}-v0"
         if shimmy_id not in gym.registry:

@@ -3,7 +3,8 @@
 :class:`BsuiteChainEnv` holds what :mod:`r2i_agent.envs.bsuite.memory_chain` and
 :mod:`r2i_agent.envs.bsuite.discounting_chain` have in common: the render-mode check, the
 reset/step plumbing (fresh observation and ``info`` on every call, no auto-reset, no
-truncation), action validation and ``rgb_array`` rendering.
+truncation), the shared step guard and action check of :mod:`r2i_agent.envs._checks`, and
+``rgb_array`` rendering.
 """
 
 from __future__ import annotations
@@ -13,18 +14,21 @@ from typing import Any, ClassVar
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+from r2i_agent.envs._checks import EdgeGuard
 from r2i_agent.envs.rendering import grid_to_rgb
 
 __all__ = ["BsuiteChainEnv"]
 
 
-class BsuiteChainEnv(gym.Env[np.ndarray, int]):
+class BsuiteChainEnv(EdgeGuard, gym.Env[np.ndarray, int]):
     """Shared scaffolding of the BSuite chain ports: checks, reset/step plumbing, rendering.
 
     Subclasses set ``observation_space`` / ``action_space`` and implement
     :meth:`_reseed`, :meth:`_start_episode`, :meth:`_advance` and :meth:`_render_grid`.
     Every ``reset``/``step`` returns a freshly built observation array and a fresh, empty
-    ``info`` dict. Episodes end only by termination; these envs never truncate.
+    ``info`` dict. Episodes end only by termination; these envs never truncate. Stepping
+    before ``reset`` or after the end raises ``ResetNeededError`` (bsuite auto-resets there;
+    this port does not).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 4}
@@ -39,8 +43,6 @@ class BsuiteChainEnv(gym.Env[np.ndarray, int]):
                 f"{self.metadata['render_modes']} or None, got {render_mode!r}."
             )
         self.render_mode = render_mode
-        self._in_episode = False
-        self._ever_reset = False
 
     # -- hooks for subclasses ---------------------------------------------------------------
     def _reseed(self, seed: int) -> None:
@@ -67,21 +69,12 @@ class BsuiteChainEnv(gym.Env[np.ndarray, int]):
         if seed is not None:
             self._reseed(int(seed))
         obs = self._start_episode()
-        self._in_episode = True
-        self._ever_reset = True
+        self._guard_reset()
         return obs, {}
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
-        if not self._in_episode:
-            when = "the episode has terminated" if self._ever_reset else "before the first reset"
-            raise RuntimeError(
-                f"{type(self).__name__}.step() called {when}; call reset() first "
-                "(bsuite auto-resets here, this port does not)."
-            )
-        obs, reward, terminated = self._advance(self._check_action(action))
-        if terminated:
-            self._in_episode = False
-        return obs, float(reward), terminated, False, {}
+        obs, reward, terminated = self._advance(self._guard_step(action))
+        return self._guard_result(obs, reward, terminated, False, {})
 
     def render(self) -> np.ndarray | None:
         """An ``(H, W, 3)`` uint8 picture of the state when ``render_mode="rgb_array"``."""
@@ -92,18 +85,3 @@ class BsuiteChainEnv(gym.Env[np.ndarray, int]):
             )
             return None
         return grid_to_rgb(self._render_grid(), cell=self._render_cell)
-
-    def _check_action(self, action: Any) -> int:
-        """Return ``action`` as an int, or raise ``ValueError`` if it is not in the space."""
-        arr = np.asarray(action)
-        if arr.shape != () or not np.issubdtype(arr.dtype, np.integer):
-            raise ValueError(
-                f"{type(self).__name__} expects a scalar integer action in "
-                f"{self.action_space}, got {action!r}."
-            )
-        value = int(arr)
-        if not self.action_space.contains(value):
-            raise ValueError(
-                f"Action {value} is outside {self.action_space} for {type(self).__name__}."
-            )
-        return value

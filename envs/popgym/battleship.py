@@ -7,10 +7,11 @@ from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
+from r2i_agent.envs._checks import EdgeGuard
 from r2i_agent.envs.rendering import grid_to_rgb
 
 
-class Battleship(gym.Env):
+class Battleship(EdgeGuard, gym.Env):
     """Sink every ship on a hidden square board, remembering where you have already fired.
 
     Actions are ``MultiDiscrete([B, B])`` (row, column); the observation is ``Discrete(2)``, 1 if
@@ -19,7 +20,8 @@ class Battleship(gym.Env):
     ``-1/(B*B - n)``. Sinking everything terminates (return 1.0 at best); the episode is
     truncated after ``B*B`` shots. Parity with popgym 1.0.7 is draw-for-draw: ships are placed
     with the same ``np_random.integers`` rejection sampling, so the same seed gives the same board
-    and identical steps.
+    and identical steps. Unlike popgym, stepping before ``reset`` or after the end raises, and
+    actions go through the shared check (an integer ``(row, col)`` array or pair, on the board).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 4}
@@ -80,16 +82,12 @@ class Battleship(gym.Env):
         self._shots = np.zeros(shape, dtype=np.int8)
         self._hits = 0
         self._steps = 0
+        self._guard_reset()
         return 0, {}
 
     def step(self, action: Any) -> tuple[int, float, bool, bool, dict[str, Any]]:
         """Fire at ``action = (row, col)``."""
-        flat = np.asarray(action).reshape(-1)
-        if flat.shape != (2,):
-            raise ValueError(f"Battleship expects a (row, col) action, got {action!r}.")
-        row, col = int(flat[0]), int(flat[1])
-        if not (0 <= row < self.board_size and 0 <= col < self.board_size):
-            raise ValueError(f"Action {action!r} is outside the {self.board_size}-wide board.")
+        row, col = (int(x) for x in self._guard_step(action))
         hit = bool(self._ships[row, col]) and not self._shots[row, col]
         self._shots[row, col] = 1
         self._hits += int(hit)
@@ -97,7 +95,7 @@ class Battleship(gym.Env):
         terminated = self._hits == self.needed_hits
         truncated = self._steps >= self.max_episode_length
         reward = self.hit_reward if hit else self.miss_reward
-        return int(hit), reward, terminated, truncated, {}
+        return self._guard_result(int(hit), reward, terminated, truncated, {})
 
     def render(self) -> np.ndarray | None:
         """Dark: unknown water, grey: unhit ship, white: miss, red: hit."""

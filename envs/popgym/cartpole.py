@@ -13,19 +13,22 @@ from typing import Any, ClassVar
 import numpy as np
 from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 from gymnasium.spaces import Box
+from r2i_agent.envs._checks import EdgeGuard
 
 # Full CartPole state: [x, x_dot, theta, theta_dot].
 _POSITIONS = (0, 2)
 _VELOCITIES = (1, 3)
 
 
-class _PartialCartPole(CartPoleEnv):
+class _PartialCartPole(EdgeGuard, CartPoleEnv):
     """CartPole that shows two of the four state entries and pays ``1/L`` per step.
 
     Subclasses choose the entries (``_kept``) and may transform them (``_observe``). ``L`` is
     ``max_episode_length``: the episode is truncated after ``L`` steps and terminated when the pole
-    falls or the cart leaves the track. Stepping past a termination pays -1 (popgym's
-    ``reward_transform`` for gymnasium's zero reward there).
+    falls or the cart leaves the track. Stepping before ``reset`` or past either end raises the
+    shared ``ResetNeededError`` (popgym steps on past a fall and pays -1, its ``reward_transform``
+    of gymnasium's zero reward there; ours never reaches that -1), and actions go through the
+    shared check (gymnasium's own ``assert`` never sees an invalid one).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 50}
@@ -55,15 +58,17 @@ class _PartialCartPole(CartPoleEnv):
         """Draw the initial state (gymnasium's CartPole reset) and observe it."""
         self._steps = 0
         full_obs, info = super().reset(seed=seed, options=options)
+        self._guard_reset()
         return self._observe(full_obs), dict(info)
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Push the cart left (0) or right (1)."""
-        full_obs, reward, terminated, _, info = super().step(action)
+        full_obs, reward, terminated, _, info = super().step(self._guard_step(action))
         self._steps += 1
         truncated = self._steps >= self.max_episode_length
         reward = -1.0 if math.isclose(reward, 0.0) else 1.0 / self.max_episode_length
-        return self._observe(full_obs), reward, terminated, truncated, dict(info)
+        obs = self._observe(full_obs)
+        return self._guard_result(obs, reward, terminated, truncated, dict(info))
 
     def render(self) -> np.ndarray | None:
         """A 160x240 RGB picture of the track, the cart and the pole."""

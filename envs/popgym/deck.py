@@ -7,8 +7,9 @@ in place with the env's ``np_random`` and cards are dealt from the end of the sh
 which is what makes every draw identical to popgym's for the same seed.
 
 ``CardEnv`` holds everything the six card tasks have in common: the render mode, seeding and
-shuffling in ``reset``, guarding ``step`` (reset first, valid actions only, no stepping past the
-end of an episode) and ``render``. A task fills in ``_start_episode``, ``_advance`` and
+shuffling in ``reset``, guarding ``step`` with the shared ``EdgeGuard`` of
+:mod:`r2i_agent.envs._checks` (reset first, valid actions only, no stepping past the end of an
+episode) and ``render``. A task fills in ``_start_episode``, ``_advance`` and
 ``_render_grid``. popgym's hidden-state API (``state_space``, ``get_state``) is not ported.
 """
 
@@ -18,6 +19,7 @@ from typing import Any, Generic, TypeAlias, TypeVar
 
 import gymnasium as gym
 import numpy as np
+from r2i_agent.envs._checks import EdgeGuard
 from r2i_agent.envs.rendering import grid_to_rgb
 
 CARDS_PER_DECK = 52
@@ -106,7 +108,7 @@ class Deck:
         return self.remaining
 
 
-class CardEnv(gym.Env[ObsT, np.int64], Generic[ObsT]):
+class CardEnv(EdgeGuard, gym.Env[ObsT, np.int64], Generic[ObsT]):
     """Base of the card tasks: one ``Deck``, seeding, step guards and ``rgb_array`` rendering."""
 
     metadata = {"render_modes": ["rgb_array"], "render_fps": 4}
@@ -121,7 +123,6 @@ class CardEnv(gym.Env[ObsT, np.int64], Generic[ObsT]):
         self.render_mode = render_mode
         self.deck = Deck(num_decks)
         self._has_reset = False
-        self._episode_over = True
 
     def reset(
         self, *, seed: int | None = None, options: dict[str, Any] | None = None
@@ -130,19 +131,13 @@ class CardEnv(gym.Env[ObsT, np.int64], Generic[ObsT]):
         super().reset(seed=seed)
         self.deck.shuffle(self.np_random)
         self._has_reset = True
-        self._episode_over = False
-        return self._start_episode()
+        result = self._start_episode()
+        self._guard_reset()
+        return result
 
     def step(self, action: Any) -> StepResult[ObsT]:
-        """Validate ``action`` and advance the game by one move."""
-        if self._episode_over:
-            when = "the episode has ended" if self._has_reset else "the env was never reset"
-            raise RuntimeError(f"{type(self).__name__}.step called but {when}; call reset() first.")
-        if not self.action_space.contains(action):
-            raise ValueError(f"Invalid action {action!r} for action space {self.action_space}.")
-        obs, reward, terminated, truncated, info = self._advance(int(action))
-        self._episode_over = terminated or truncated
-        return obs, float(reward), terminated, truncated, info
+        """Validate ``action`` (shared checks) and advance the game by one move."""
+        return self._guard_result(*self._advance(self._guard_step(action)))
 
     def render(self) -> np.ndarray | None:
         """An ``(H, W, 3)`` uint8 picture of the game in ``rgb_array`` mode, else ``None``."""

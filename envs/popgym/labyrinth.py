@@ -17,6 +17,7 @@ from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
+from r2i_agent.envs._checks import EdgeGuard
 from r2i_agent.envs.rendering import grid_to_rgb
 
 FREE, WALL, START, GOAL, HIDDEN = 0, 1, 2, 3, 4
@@ -94,13 +95,16 @@ def outer_entrances(
             return start, end
 
 
-class _Labyrinth(gym.Env):
+class _Labyrinth(EdgeGuard, gym.Env):
     """Shared maze logic: generation, movement, the 3x3 view and rendering.
 
     The observation is ``MultiDiscrete([5]*10)`` int32: the grid codes (0 free, 1 wall, 2 start,
     3 goal) of the 3x3 window around the agent, row-major, then the last action (4 at reset).
     As in popgym the window is cut at the top/left grid edge and padded with walls at the
-    bottom/right, so at the top or left edge it is shifted rather than centred.
+    bottom/right, so at the top or left edge it is shifted rather than centred. Unlike popgym
+    (which keeps paying and stepping past the end), stepping before ``reset`` or after
+    ``terminated``/``truncated`` raises, and actions go through the shared check (``1.5`` or
+    ``None`` is an error, not a move).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 10}
@@ -152,16 +156,14 @@ class _Labyrinth(gym.Env):
         self.explored[self.start] = 1
         self._step_count = 0
 
-    def _target(self, action: Any) -> tuple[int, int]:
-        """Where ``action`` leads: one cell over, clamped to the grid, unless that is a wall."""
-        move = _MOVES.get(int(action))
-        if move is None:
-            raise ValueError(f"Action {action!r} is not 0 (left), 1 (right), 2 (up) or 3 (down).")
+    def _target(self, action: int) -> tuple[int, int]:
+        """Where a checked ``action`` leads: one cell over, clamped to the grid, unless a wall."""
+        move = _MOVES[action]
         y = min(max(self.position[0] + move[0], 0), self.grid.shape[0] - 1)
         x = min(max(self.position[1] + move[1], 0), self.grid.shape[1] - 1)
         return self.position if self.grid[y, x] == WALL else (y, x)
 
-    def _move(self, action: Any) -> None:
+    def _move(self, action: int) -> None:
         self.position = self._target(action)
         self.explored[self.position] = 1
         self._step_count += 1
@@ -208,17 +210,20 @@ class LabyrinthEscape(_Labyrinth):
         super().reset(seed=seed)
         self._generate(seed)
         self.grid[self.end] = GOAL
+        self._guard_reset()
         return self._observe(NO_ACTION), self._reset_info()
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Move one cell (walls block)."""
+        action = self._guard_step(action)
         self._move(action)
         reward = self.neg_reward
         terminated = bool(self.grid[self.position] == GOAL)
         if terminated:
             reward += 1.0
         truncated = self._step_count == self.max_episode_length - 1
-        return self._observe(int(action)), reward, terminated, truncated, self._step_info()
+        obs = self._observe(action)
+        return self._guard_result(obs, reward, terminated, truncated, self._step_info())
 
 
 class LabyrinthExplore(_Labyrinth):
@@ -251,14 +256,17 @@ class LabyrinthExplore(_Labyrinth):
         free_cells = int(np.count_nonzero(self.grid == FREE))
         self.pos_reward = 1.0 / free_cells
         self._unvisited = free_cells
+        self._guard_reset()
         return self._observe(NO_ACTION), self._reset_info()
 
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         """Move one cell (walls block)."""
+        action = self._guard_step(action)
         new_cell = not self.explored[self._target(action)]
         self._move(action)
         reward = self.pos_reward if new_cell else self.neg_reward
         self._unvisited -= int(new_cell)
         terminated = self._unvisited == 0
         truncated = self._step_count == self.max_episode_length - 1
-        return self._observe(int(action)), reward, terminated, truncated, self._step_info()
+        obs = self._observe(action)
+        return self._guard_result(obs, reward, terminated, truncated, self._step_info())

@@ -6,12 +6,13 @@ from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
+from r2i_agent.envs._checks import EdgeGuard
 from r2i_agent.envs.rendering import grid_to_rgb
 
 _CLEAR, _MINE, _VIEWED = 0, 1, 2
 
 
-class MineSweeper(gym.Env):
+class MineSweeper(EdgeGuard, gym.Env):
     """Click every safe cell of a hidden minesweeper board, remembering what was clicked.
 
     Actions are ``MultiDiscrete([H, W])`` (row, column); the observation is ``Discrete(min(m+1,
@@ -20,7 +21,9 @@ class MineSweeper(gym.Env):
     cell ``-0.5/(L-2)``, and a mine ``-0.5 - 1/L`` and terminates; clearing every safe cell
     terminates, and the episode is truncated after ``L`` steps, so returns lie in ``[-1, 1]``.
     Parity with popgym 1.0.7 is draw-for-draw: the same seed places the same mines (one
-    ``np_random.choice`` without replacement) and gives identical steps.
+    ``np_random.choice`` without replacement) and gives identical steps. Unlike popgym, stepping
+    before ``reset`` or after the episode ended (a mine, a cleared board, step ``L``) raises, and
+    actions go through the shared check (an integer ``(row, col)`` array or pair, on the board).
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 4}
@@ -67,11 +70,12 @@ class MineSweeper(gym.Env):
         ).astype(np.int8)
         self._timestep = 0
         self._exploded = None
+        self._guard_reset()
         return 0, {}
 
     def step(self, action: Any) -> tuple[int, float, bool, bool, dict[str, Any]]:
         """Click cell ``action = (row, col)``."""
-        row, col = self._cell(action)
+        row, col = (int(x) for x in self._guard_step(action))
         cell = self._board[row, col]
         terminated = False
         if cell == _MINE:
@@ -86,16 +90,7 @@ class MineSweeper(gym.Env):
         self._timestep += 1
         terminated = terminated or not np.any(self._board == _CLEAR)
         truncated = self._timestep == self.max_episode_length and not terminated
-        return int(self._counts[row, col]), reward, terminated, truncated, {}
-
-    def _cell(self, action: Any) -> tuple[int, int]:
-        flat = np.asarray(action).reshape(-1)
-        if flat.shape != (2,):
-            raise ValueError(f"MineSweeper expects a (row, col) action, got {action!r}.")
-        row, col = int(flat[0]), int(flat[1])
-        if not (0 <= row < self.dims[0] and 0 <= col < self.dims[1]):
-            raise ValueError(f"Action {action!r} is outside the {self.dims} board.")
-        return row, col
+        return self._guard_result(int(self._counts[row, col]), reward, terminated, truncated, {})
 
     def render(self) -> np.ndarray | None:
         """Grey: unclicked, white: viewed safe cell, red: the mine that ended the episode."""

@@ -6,10 +6,11 @@ from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
+from r2i_agent.envs._checks import EdgeGuard
 from r2i_agent.envs.rendering import grid_to_rgb
 
 
-class MultiarmedBandit(gym.Env):
+class MultiarmedBandit(EdgeGuard, gym.Env):
     """Find and exploit the best of ``num_bandits`` Bernoulli arms within one episode.
 
     Actions are ``Discrete(num_bandits)``; the observation is ``Discrete(2)``, 1 if the pulled arm
@@ -17,7 +18,9 @@ class MultiarmedBandit(gym.Env):
     reset; each pull pays ``+1/L`` on a payout and ``-1/L`` otherwise, so returns lie in
     ``[-1, 1]``. Every episode lasts exactly ``L = episode_length`` steps and ends truncated, never
     terminated. ``info["bandits"]`` holds the probabilities (a fresh copy every call). Parity with
-    popgym 1.0.7 is draw-for-draw; unlike popgym, reset and step never share the info array.
+    popgym 1.0.7 is draw-for-draw; unlike popgym, reset and step never share the info array,
+    stepping before ``reset`` or after the truncation raises, and actions go through the shared
+    check.
     """
 
     metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 30}
@@ -50,20 +53,19 @@ class MultiarmedBandit(gym.Env):
         self._probs = self.np_random.random(self.num_bandits, dtype=np.float32)
         self._steps = 0
         self._last = None
+        self._guard_reset()
         return 0, {"bandits": self._probs.copy()}
 
     def step(self, action: Any) -> tuple[int, float, bool, bool, dict[str, Any]]:
         """Pull arm ``action``."""
-        arm = int(action)
-        if not 0 <= arm < self.num_bandits:
-            raise ValueError(f"Arm {action!r} is outside [0, {self.num_bandits}).")
+        arm = self._guard_step(action)
         # Compared in float32, as in popgym (a Python float meets a float32 scalar).
         paid = int(self.np_random.random() < self._probs[arm])
         reward = (1.0 if paid else -1.0) / self.max_episode_length
         self._steps += 1
         truncated = self._steps >= self.max_episode_length
         self._last = (arm, paid)
-        return paid, reward, False, truncated, {"bandits": self._probs.copy()}
+        return self._guard_result(paid, reward, False, truncated, {"bandits": self._probs.copy()})
 
     def render(self) -> np.ndarray | None:
         """One cell per arm: white, or green/red for the last arm pulled and whether it paid."""

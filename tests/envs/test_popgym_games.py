@@ -207,23 +207,23 @@ def test_labyrinth_unseeded_first_reset_is_reproducible_from_np_random() -> None
     assert first.reset()[1] == second.reset()[1]
 
 
-def test_cartpole_steps_after_termination_match_popgym() -> None:
-    """Stepping past a fall pays -1 in both (popgym's transform of gymnasium's 0 reward)."""
+def test_cartpole_steps_after_termination_raise_where_popgym_pays_minus_one() -> None:
+    """Up to the fall both agree; past it popgym steps on paying -1, ours raises (issue 20)."""
     for family in ("PositionOnlyCartPole", "NoisyPositionOnlyCartPole"):
         ours, theirs = make_ours(family, 0), make_theirs(family, 0)
         ours.reset(seed=4)
         theirs.reset(seed=4)
         terminated = False
+        while not terminated:
+            out, their_out = ours.step(1), theirs.step(1)
+            assert out[1] == their_out[1] and out[2] == their_out[2]
+            np.testing.assert_array_equal(out[0], their_out[0])
+            terminated = out[2]
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # gymnasium warns about stepping a finished episode
-            while not terminated:
-                out = ours.step(1)
-                assert out[1] == theirs.step(1)[1]
-                terminated = out[2]
-            for _ in range(3):
-                out, their_out = ours.step(1), theirs.step(1)
-                assert out[1] == their_out[1] == -1.0
-                np.testing.assert_array_equal(out[0], their_out[0])
+            assert theirs.step(1)[1] == -1.0
+        with pytest.raises(RuntimeError, match=r"after the episode ended \(terminated\)"):
+            ours.step(1)
 
 
 # ----------------------------------------------------------------------------------- oracles

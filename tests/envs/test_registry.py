@@ -1,9 +1,10 @@
-"""Every registered bundled id: env checkers, rendering, fuzzing, names, and reference parameters.
+"""Every registered bundled id: env checkers, rendering, rollouts, names, and reference parameters.
 
 Issue 2, items 6 and 7: ``import r2i_agent`` registers every env, the ``r2i_agent:`` prefix works
 in a fresh interpreter, short names resolve, both env checkers pass, every env renders
-``rgb_array`` frames, random action sequences never crash nor leave the observation space, and
-the registered kwargs are popgym 1.0.7's Easy/Medium/Hard parameters and bsuite 0.3.6's sweeps.
+``rgb_array`` frames, random rollouts cross episode ends inside the observation space, and the
+registered kwargs are popgym 1.0.7's Easy/Medium/Hard parameters and bsuite 0.3.6's sweeps.
+The hypothesis fuzzing of every registered id lives in ``test_fuzz.py``.
 """
 
 from __future__ import annotations
@@ -22,8 +23,6 @@ import numpy as np
 import pytest
 import r2i_agent.envs
 from gymnasium import spaces
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 from r2i_agent.envs import bundled_envs, bundled_ids, resolve_env_id
 from r2i_agent.envs.registration import (
     DISCOUNTING_DELAYS,
@@ -169,93 +168,6 @@ def test_random_rollouts_cross_episode_ends(env_id: str) -> None:
             obs, _ = env.reset()
             assert env.observation_space.contains(obs)
         assert steps < 20_000, f"{env_id}: no episode end after {steps} steps"
-    env.close()
-
-
-# --------------------------------------------------------------------------------------------
-# Hypothesis: fuzzed action sequences, resets included
-# --------------------------------------------------------------------------------------------
-
-
-def _action_strategy(space: spaces.Space) -> st.SearchStrategy[Any]:
-    """Valid actions for ``space``, in the forms users and SB3 pass them."""
-    if isinstance(space, spaces.Discrete):
-        values = st.integers(int(space.start), int(space.start + space.n - 1))
-        # a Python int, a numpy scalar (Discrete.sample, DummyVecEnv) or a 0-d array (predict)
-        return values.flatmap(lambda a: st.sampled_from([a, np.int64(a), np.asarray(a)]))
-    if isinstance(space, spaces.MultiDiscrete):
-        nvec = space.nvec.reshape(-1)
-        start = space.start.reshape(-1)
-        cells = [st.integers(int(s), int(s + n - 1)) for s, n in zip(start, nvec, strict=True)]
-        dtype = st.sampled_from([np.int64, np.int32])
-        return st.tuples(st.tuples(*cells), dtype).map(
-            lambda t: np.asarray(t[0], dtype=t[1]).reshape(space.shape)
-        )
-    raise AssertionError(f"no action strategy for {space}")
-
-
-def _program(space: spaces.Space) -> st.SearchStrategy[list[tuple]]:
-    """A list of operations: explicit actions, long seeded random runs, and resets.
-
-    The random runs (up to 1200 steps) reach the ends of even the longest episodes (Labyrinth,
-    1023 steps), so episode ends and the resets after them are part of every search.
-    """
-    explicit = st.lists(_action_strategy(space), min_size=1, max_size=25).map(
-        lambda acts: ("act", acts)
-    )
-    random_run = st.tuples(st.integers(0, 2**16), st.integers(1, 1200)).map(
-        lambda t: ("random", *t)
-    )
-    reset = st.one_of(st.none(), st.integers(0, 2**31 - 1)).map(lambda s: ("reset", s))
-    return st.lists(st.one_of(explicit, random_run, reset), min_size=1, max_size=6)
-
-
-def _check_obs(env: gym.Env, obs: Any, where: str) -> None:
-    assert env.observation_space.contains(obs), f"{where}: {obs!r} not in {env.observation_space}"
-
-
-@pytest.mark.parametrize("env_id", IDS)
-@settings(
-    max_examples=15,
-    deadline=None,
-    derandomize=True,
-    database=None,
-    suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large],
-)
-@given(data=st.data())
-def test_fuzz_action_sequences(env_id: str, data: st.DataObject) -> None:
-    """Never a crash, and every observation lies in the space, across episode ends."""
-    env = gym.make(env_id)
-    seed = data.draw(st.integers(0, 2**31 - 1), label="reset seed")
-    program = data.draw(_program(env.action_space), label="program")
-    obs, info = env.reset(seed=seed)
-    _check_obs(env, obs, "reset")
-    assert isinstance(info, dict)
-    done = False
-
-    def step(action: Any) -> None:
-        nonlocal done
-        if done:
-            reset_obs, _ = env.reset()
-            _check_obs(env, reset_obs, "reset after episode end")
-        obs, reward, terminated, truncated, info = env.step(action)
-        _check_obs(env, obs, f"step({action!r})")
-        assert isinstance(terminated, bool | np.bool_) and isinstance(truncated, bool | np.bool_)
-        assert np.isfinite(float(reward)) and isinstance(info, dict)
-        done = bool(terminated or truncated)
-
-    for op in program:
-        if op[0] == "act":
-            for action in op[1]:
-                step(action)
-        elif op[0] == "random":
-            env.action_space.seed(op[1])
-            for _ in range(op[2]):
-                step(env.action_space.sample())
-        else:
-            obs, _ = env.reset(seed=op[1])
-            _check_obs(env, obs, f"reset(seed={op[1]})")
-            done = False
     env.close()
 
 
