@@ -6,7 +6,6 @@ R2I's compilation). No timing or learning checks.
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import pathlib
 from types import ModuleType
@@ -17,17 +16,13 @@ import numpy as np
 import pytest
 
 import r2i_agent  # noqa: F401  (registers the envs)
+from tests._bench import load_benchmark
 
 pytest.importorskip("sb3_contrib")
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
-def _load(name: str) -> ModuleType:
-    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+_load = load_benchmark
 
 
 RECORD_TYPES: dict[str, type | tuple[type, ...]] = {

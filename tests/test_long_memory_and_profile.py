@@ -7,7 +7,6 @@ checked on their own; its whole tiny run is behind the ``slow`` marker (minutes 
 
 from __future__ import annotations
 
-import importlib.util
 import json
 import pathlib
 from types import ModuleType
@@ -15,18 +14,15 @@ from typing import Any
 
 import pytest
 
+from tests._bench import load_benchmark
+
 pytest.importorskip("sb3_contrib")
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
 # No benchmarks/ on sys.path at collection: its popgym.py would shadow the popgym package that
 # the env parity tests import. The scripts put their folder there themselves when loaded.
 
 
-def _load(name: str) -> ModuleType:
-    spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / f"{name}.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+_load = load_benchmark
 
 
 @pytest.fixture(scope="module")

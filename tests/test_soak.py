@@ -1,0 +1,52 @@
+"""benchmarks/soak.py (issue 20, item 7): its growth measure, table and plot, and (slow) a whole
+tiny run with its SIGKILL and resume."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+from typing import Any
+
+import pytest
+
+from tests._bench import load_benchmark
+
+
+@pytest.fixture(scope="module")
+def soak() -> Any:
+    return load_benchmark("soak")
+
+
+def _samples(phase: str, points: list[tuple[int, float]]) -> list[dict]:
+    return [{"phase": phase, "wall_s": float(i), "env_steps": s, "rss_mb": mb}
+            for i, (s, mb) in enumerate(points)]  # fmt: skip
+
+
+def test_growth_counts_from_the_first_sample_once_replay_is_full(soak: Any) -> None:
+    samples = _samples("first", [(0, 500.0), (100, 900.0), (200, 1000.0), (300, 1040.0),
+                                 (400, 1020.0)]) + _samples("resumed", [(400, 2000.0)])  # fmt: skip
+    g = soak.growth(samples, "first", full_at=200)
+    assert g["from_env_steps"] == 200 and g["base_mb"] == 1000.0 and g["peak_mb"] == 1040.0
+    assert g["growth"] == pytest.approx(0.04)
+    assert soak.growth(samples, "resumed", full_at=0)["growth"] is None  # one sample only
+
+
+def test_rss_of_this_process_is_read(soak: Any) -> None:
+    import os
+
+    mb = soak.rss_mb(os.getpid())
+    assert mb is not None and 10 < mb < 100_000
+    assert soak.rss_mb(2**22 + 12345) is None  # no such process
+
+
+@pytest.mark.slow
+def test_tiny_soak_kills_resumes_and_leaves_no_temp_files(soak: Any, tmp_path: pathlib.Path):
+    result = soak.run("tiny", tmp_path)
+    assert json.loads((tmp_path / "soak.json").read_text())["final_env_steps"] == 1200
+    assert (tmp_path / "soak.png").stat().st_size > 0
+    kill = result["kill"]
+    assert kill["resumed_from_env_steps"] == kill["after_checkpoint_env_steps"] >= 600
+    assert kill["resumed_replay_steps"] == 400  # the saved replay came back, full
+    assert result["temp_files_at_end"] == []
+    assert all(g["growth"] is not None for g in result["growth"])
+    assert "SIGKILL" in soak.markdown(result)
