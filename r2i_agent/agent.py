@@ -240,12 +240,15 @@ class Agent:
             wm_cfg, state.reward_rms, batch["reward"], state.updates == 0
         )
         state = state._replace(reward_rms=reward_rms)
-        (wm_loss, (metrics, post)), wm_grads = jax.value_and_grad(world_model_loss, has_aux=True)(
-            state.wm_params, self.wm, batch, wm_key, reward_scale(wm_cfg, reward_rms)
-        )
-        wm_params, wm_opt, wm_skip = guarded_update(
-            self.wm_tx, wm_grads, state.wm_opt, state.wm_params, wm_loss
-        )
+        # Named scopes only label the XLA ops (profiles: benchmarks/xla_options.py).
+        with jax.named_scope("world_model"):
+            (wm_loss, (metrics, post)), wm_grads = jax.value_and_grad(
+                world_model_loss, has_aux=True
+            )(state.wm_params, self.wm, batch, wm_key, reward_scale(wm_cfg, reward_rms))
+        with jax.named_scope("update"):
+            wm_params, wm_opt, wm_skip = guarded_update(
+                self.wm_tx, wm_grads, state.wm_opt, state.wm_params, wm_loss
+            )
         metrics["loss/world_model"] = wm_loss
         metrics["grad_norm/world_model"] = optax.tree.norm(wm_grads)
 
@@ -261,13 +264,16 @@ class Agent:
         # REINFORCE needs no gradient through the rollout: imagine once, outside the grad.
         traj = None
         if self.act_spec.discrete:
-            traj = self.imagine(wm_params, state.actor_params, start, ac_key)
-        (actor_loss, aux), actor_grads = jax.value_and_grad(self._actor_loss, has_aux=True)(
-            state.actor_params, state, wm_params, start, start_cont, ac_key, traj
-        )
-        actor_params, actor_opt, actor_skip = guarded_update(
-            self.actor_tx, actor_grads, state.actor_opt, state.actor_params, actor_loss
-        )
+            with jax.named_scope("imagination"):
+                traj = self.imagine(wm_params, state.actor_params, start, ac_key)
+        with jax.named_scope("actor"):
+            (actor_loss, aux), actor_grads = jax.value_and_grad(self._actor_loss, has_aux=True)(
+                state.actor_params, state, wm_params, start, start_cont, ac_key, traj
+            )
+        with jax.named_scope("update"):
+            actor_params, actor_opt, actor_skip = guarded_update(
+                self.actor_tx, actor_grads, state.actor_opt, state.actor_params, actor_loss
+            )
         traj_feat, returns, weight, return_norm, ac_metrics = aux
         # A skipped (non-finite) actor update must not poison the return statistics either.
         return_norm = jax.tree.map(
@@ -276,12 +282,14 @@ class Agent:
         metrics.update(ac_metrics)
         metrics["grad_norm/actor"] = optax.tree.norm(actor_grads)
 
-        critic_loss, critic_grads = jax.value_and_grad(self._critic_loss)(
-            state.critic_params, state.slow_critic_params, traj_feat, returns, weight
-        )
-        critic_params, critic_opt, critic_skip = guarded_update(
-            self.critic_tx, critic_grads, state.critic_opt, state.critic_params, critic_loss
-        )
+        with jax.named_scope("critic"):
+            critic_loss, critic_grads = jax.value_and_grad(self._critic_loss)(
+                state.critic_params, state.slow_critic_params, traj_feat, returns, weight
+            )
+        with jax.named_scope("update"):
+            critic_params, critic_opt, critic_skip = guarded_update(
+                self.critic_tx, critic_grads, state.critic_opt, state.critic_params, critic_loss
+            )
         metrics["loss/critic"] = critic_loss
         metrics["grad_norm/critic"] = optax.tree.norm(critic_grads)
 

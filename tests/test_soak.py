@@ -50,3 +50,22 @@ def test_tiny_soak_kills_resumes_and_leaves_no_temp_files(soak: Any, tmp_path: p
     assert result["temp_files_at_end"] == []
     assert all(g["growth"] is not None for g in result["growth"])
     assert "SIGKILL" in soak.markdown(result)
+
+
+def test_xla_options_names_the_train_step_parts() -> None:
+    xla = load_benchmark("xla_options")
+    cases = {
+        "jit(_train_step)/world_model/jvp(WorldModel.encode)/vector_encoder/Dense_0/dot_general":
+            "world model: encoder",
+        "jit(_train_step)/world_model/transpose(jvp(WorldModel.observe_parallel))/dynamics."
+        "observe/stack/layer_1/ssm/mul": "world model: SSM layers (bwd)",
+        "jit(_train_step)/transpose(jvp(world_model))/WorldModel.heads/reward_head/dot":
+            "world model: reward head (bwd)",
+        "jit(_train_step)/world_model/reduce_sum": "world model: loss",
+        "jit(_train_step)/imagination/while/body/WorldModel.img_step/dot": "imagination",
+        "jit(_train_step)/actor/transpose(jvp(Actor))/Dense_0/dot": "actor (bwd)",
+        "jit(_train_step)/update/add": "update",
+        "jit(_train_step)/concatenate": "other",
+    }  # fmt: skip
+    for name, part in cases.items():
+        assert xla.scope_of(name) == part, name
