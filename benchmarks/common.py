@@ -599,7 +599,9 @@ def seed_arg(text: str) -> int | list[int]:
     try:
         return [int(s) for s in text.split(",")] if "," in text else int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"--seeds takes a count or a list like 1,2, not {text!r}")
+        raise argparse.ArgumentTypeError(
+            f"--seeds takes a count or a list like 1,2, not {text!r}"
+        ) from None
 
 
 def add_run_arguments(parser: argparse.ArgumentParser, train_ratio_default: str) -> None:

@@ -1,4 +1,5 @@
-"""Plain-JSON encodings of what SB3 would pickle into a model file's ``data`` (format 2).
+"""Encodings of a model file's contents: plain JSON for what SB3 would pickle into ``data``
+(format 2), and flat name -> tensor dicts for the JAX pytrees of the ``<group>.pth`` members.
 
 SB3's ``save`` pickles every attribute that ``json.dumps`` cannot write: the spaces, the policy
 class, the last observation and the episode-info deques. Since format 2 R2I writes those as
@@ -17,6 +18,11 @@ Space schema (``{"type": ...}`` plus the fields below; bounds as lists, with ``"
 
 Arrays: ``{"dtype": "float32", "shape": [...], "base64": "<C-order bytes>"}`` (numeric dtypes
 only); a dict of arrays for dict observations.
+
+Pytrees: :func:`tree_state_dict` names each leaf by its path, as a torch ``state_dict`` does
+(:func:`_tree_names`), and :func:`to_tensor` stores it bit-exactly; :func:`tree_from_state_dict`
+rebuilds the pytree, checking names, shapes and dtypes. :mod:`r2i_agent.persistence`
+documents the members and groups.
 """
 
 from __future__ import annotations
@@ -26,7 +32,9 @@ import collections
 from collections.abc import Mapping
 from typing import Any
 
+import jax
 import numpy as np
+import torch as th
 from gymnasium import spaces
 
 __all__ = [
@@ -36,8 +44,12 @@ __all__ = [
     "array_to_json",
     "decode_entries",
     "encode_entries",
+    "from_tensor",
     "space_from_json",
     "space_to_json",
+    "to_tensor",
+    "tree_from_state_dict",
+    "tree_state_dict",
 ]
 
 JSON_ENTRY = "_r2i_json"
@@ -183,3 +195,98 @@ def decode_entries(data: dict[str, Any]) -> dict[str, Any]:
             except (KeyError, TypeError, ValueError) as error:
                 raise ValueError(f"its {key} entry is malformed ({error})") from None
     return data
+
+
+# --------------------------------------------------------------------------- pytrees <-> tensors
+
+
+def _tree_names(tree: Any) -> list[tuple[str, Any]]:
+    """``(name, leaf)`` per leaf, named like a torch state_dict (``params.Dense_0.kernel``)."""
+    named = [
+        (jax.tree_util.keystr(path, simple=True, separator="."), leaf)
+        for path, leaf in jax.tree_util.tree_leaves_with_path(tree)
+    ]
+    if len({name for name, _ in named}) != len(named):
+        raise RuntimeError("Two pytree leaves map to the same state_dict name.")
+    return named
+
+
+def to_tensor(value: Any) -> th.Tensor:
+    """A private copy of an array as a torch tensor, bit-exact.
+
+    Dtypes torch cannot hold (bfloat16 from ml_dtypes, unsigned ints wider than 8 bits) are
+    stored as the signed integer of the same width; :func:`from_tensor` views them back.
+    """
+    array = np.array(value, copy=True)
+    if array.dtype.kind == "u" and array.dtype.itemsize > 1:
+        array = array.view(f"int{8 * array.dtype.itemsize}")
+    try:
+        return th.from_numpy(array)
+    except TypeError:
+        return th.from_numpy(array.view(f"int{8 * array.dtype.itemsize}"))
+
+
+def from_tensor(value: Any, like: Any, name: str) -> np.ndarray:
+    """``value`` (a tensor or array) as a numpy array with the shape and dtype of ``like``.
+
+    :raises ValueError: on a shape mismatch, or a dtype that cannot be converted exactly.
+    """
+    array = value.detach().cpu().numpy() if isinstance(value, th.Tensor) else np.asarray(value)
+    want_dtype = np.dtype(like.dtype)
+    want_shape = tuple(like.shape)
+    if tuple(array.shape) != want_shape:
+        raise ValueError(f"{name!r} has shape {tuple(array.shape)}, the model needs {want_shape}")
+    if array.dtype != want_dtype:
+        if (
+            array.dtype.kind == "i"
+            and want_dtype.kind in "uV"  # stored bit-exactly by ``to_tensor``
+            and array.dtype.itemsize == want_dtype.itemsize
+        ):
+            array = array.view(want_dtype)
+        elif array.dtype.kind == want_dtype.kind and array.dtype.kind in "fc":
+            array = array.astype(want_dtype)
+        else:
+            raise ValueError(f"{name!r} has dtype {array.dtype}, the model needs {want_dtype}")
+    return np.array(array, copy=True)
+
+
+def tree_state_dict(tree: Any) -> dict[str, th.Tensor]:
+    """A flat name -> tensor dict of a pytree (see :func:`_tree_names` for the names)."""
+    return {name: to_tensor(leaf) for name, leaf in _tree_names(tree)}
+
+
+def tree_from_state_dict(
+    template: Any, state_dict: Mapping[str, Any], strict: bool = True, group: str = ""
+) -> Any:
+    """Rebuild ``template``'s pytree from a flat dict made by :func:`tree_state_dict`.
+
+    :param template: a pytree with the wanted structure, shapes and dtypes (its values are
+        kept for names missing from ``state_dict`` when ``strict=False``).
+    :param state_dict: name -> tensor or array.
+    :param strict: require exactly the template's names, as ``torch.nn.Module`` does.
+    :param group: a name for error messages.
+    :raises ValueError: naming the missing, unexpected or mismatched entries.
+    """
+    named = _tree_names(template)
+    names = [name for name, _ in named]
+    prefix = f"{group}: " if group else ""
+    if strict:
+        missing = sorted(set(names) - set(state_dict))
+        unexpected = sorted(set(state_dict) - set(names))
+        if missing or unexpected:
+            raise ValueError(
+                f"{prefix}parameter names do not match the model: missing {missing[:5]}"
+                f"{' ...' if len(missing) > 5 else ''} ({len(missing)}), unexpected "
+                f"{unexpected[:5]}{' ...' if len(unexpected) > 5 else ''} ({len(unexpected)})."
+                " Was it saved by a model with another config or other spaces?"
+            )
+    leaves = []
+    for name, like in named:
+        if name in state_dict:
+            try:
+                leaves.append(from_tensor(state_dict[name], like, name))
+            except ValueError as error:
+                raise ValueError(f"{prefix}{error}") from None
+        else:
+            leaves.append(like)
+    return jax.tree_util.tree_unflatten(jax.tree_util.tree_structure(template), leaves)

@@ -41,17 +41,11 @@ from stable_baselines3.common.vec_env import (
 )
 
 import r2i_agent.algorithm as algorithm
-from r2i_agent import R2I
+from r2i_agent import R2I, construction, file_format, persistence, safe_pickle
 from r2i_agent.agent import Agent
-from r2i_agent.algorithm import (
-    PARAM_GROUPS,
-    CnnPolicy,
-    MlpPolicy,
-    default_preset,
-    train_log_key,
-    tree_from_state_dict,
-    tree_state_dict,
-)
+from r2i_agent.algorithm import CnnPolicy, MlpPolicy, default_preset, train_log_key
+from r2i_agent.file_format import tree_from_state_dict, tree_state_dict
+from r2i_agent.persistence import PARAM_GROUPS
 from r2i_agent.replay import SequenceReplay
 from r2i_agent.world_model import WorldModel
 
@@ -206,7 +200,7 @@ def test_default_preset_by_env_kind() -> None:
 
 
 def test_cpu_preset_note_is_shown_once(monkeypatch: pytest.MonkeyPatch, capsys: Any) -> None:
-    monkeypatch.setattr(algorithm, "_cpu_note_shown", False)
+    monkeypatch.setattr(construction, "_cpu_note_shown", False)
     cpu = jax.devices("cpu")[0]
 
     class Gpu:
@@ -227,12 +221,27 @@ def test_verbose_construction_prints_device(capsys: Any) -> None:
 
 
 def test_device_mapping() -> None:
-    assert algorithm._jax_device("cpu").platform == "cpu"
-    assert algorithm._jax_device("auto") == jax.devices()[0]
+    assert construction._jax_device("cpu").platform == "cpu"
+    assert construction._jax_device("auto") == jax.devices()[0]
     if not any(d.platform == "gpu" for d in jax.devices()):
-        assert algorithm._jax_device("cuda").platform == "cpu"  # SB3's fallback
+        assert construction._jax_device("cuda").platform == "cpu"  # SB3's fallback
     with pytest.raises(ValueError, match="runs on 'auto', 'cpu' or 'cuda"):
-        algorithm._jax_device("tpu")
+        construction._jax_device("tpu")
+
+
+def test_moved_names_are_still_importable_from_algorithm() -> None:
+    """Issue 21 split algorithm.py; its public names stay, and so does the policy aliases'
+    module path, which format-1 files pickle and ``safe_pickle.ALLOWED`` lists."""
+    assert algorithm.SAVE_FORMAT is persistence.SAVE_FORMAT
+    assert algorithm.PARAM_GROUPS is persistence.PARAM_GROUPS
+    assert algorithm.cpu_preset_note is construction.cpu_preset_note
+    assert algorithm.default_preset is construction.default_preset
+    assert algorithm.tree_state_dict is file_format.tree_state_dict
+    assert algorithm.tree_from_state_dict is file_format.tree_from_state_dict
+    for alias in (algorithm.R2IPolicy, MlpPolicy, CnnPolicy, algorithm.MultiInputPolicy):
+        assert alias.__module__ == "r2i_agent.algorithm"
+        assert getattr(algorithm, alias.__name__) is alias
+        assert ("r2i_agent.algorithm", alias.__name__) in safe_pickle.ALLOWED
 
 
 # --------------------------------------------------------------------------- bad input
@@ -508,7 +517,7 @@ def test_save_load_gives_identical_deterministic_actions(trained: dict[str, Any]
                     loaded = th.load(file, weights_only=True)
                 assert all(isinstance(v, th.Tensor) for v in loaded.values())
         data = json.loads(archive.read("data"))
-    assert data["_r2i_format"] == algorithm.SAVE_FORMAT
+    assert data["_r2i_format"] == persistence.SAVE_FORMAT
     assert data["_config_data"]["batch_size"] == 2  # the config is plain JSON
 
     loaded = R2I.load(path)
@@ -724,7 +733,7 @@ def test_pytree_tensor_round_trip_is_exact() -> None:
     th.save(state_dict, buffer)
     buffer.seek(0)
     restored = tree_from_state_dict(tree, th.load(buffer, weights_only=True))
-    for (name, a), b in zip(algorithm._tree_names(tree), jax.tree.leaves(restored)):
+    for (name, a), b in zip(file_format._tree_names(tree), jax.tree.leaves(restored)):
         a, b = np.asarray(a), np.asarray(b)
         assert a.dtype == b.dtype and a.shape == b.shape, name
         assert a.tobytes() == b.tobytes(), name

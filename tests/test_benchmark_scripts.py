@@ -21,7 +21,6 @@ from tests._bench import load_benchmark
 pytest.importorskip("sb3_contrib")
 
 
-
 _load = load_benchmark
 
 
