@@ -176,6 +176,8 @@ class Agent:
             wm_key, obs, batch["action"], batch["is_first"], obs_key, method=WorldModel.init_all
         )
         state = self.wm.apply(wm_params, (1,), method=WorldModel.initial)
+        # The carry's shapes, known while tracing: initial_carry need not trace _init again.
+        self._carry_shapes = {k: (tuple(v.shape[1:]), v.dtype) for k, v in state.items()}
         feat = features(state, self.feature_kind)
         actor_params = self.actor.init(actor_key, feat)
         critic_params = self.critic.init(critic_key, feat)
@@ -196,12 +198,8 @@ class Agent:
     # ------------------------------------------------------------------ acting
     def initial_carry(self, n_envs: int) -> dict[str, np.ndarray]:
         """A zero policy carry for ``n_envs`` envs; pass ``is_first=True`` on its first use."""
-        if self._carry_shapes is None:
-            params = jax.eval_shape(self._init, jax.random.key(0)).wm_params
-            shapes = jax.eval_shape(
-                lambda p: self.wm.apply(p, (1,), method=WorldModel.initial), params
-            )
-            self._carry_shapes = {k: (v.shape[1:], v.dtype) for k, v in shapes.items()}
+        if self._carry_shapes is None:  # set by tracing _init (init or its eval_shape)
+            jax.eval_shape(self._init, jax.random.key(0))
         carry = {
             k: np.zeros((n_envs, *shape), dtype) for k, (shape, dtype) in self._carry_shapes.items()
         }

@@ -618,3 +618,22 @@ def test_imag_starts_subsamples_the_posterior_states() -> None:
         assert seen[-1] == expected
     with pytest.raises(ValueError, match="imag_starts"):
         tiny_config("s3m").override(imag_starts=-1)
+
+
+@pytest.mark.parametrize("sequence_model", ["s3m", "gru"])
+def test_initial_carry_reuses_the_shapes_of_the_init_trace(
+    sequence_model: str, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Construction traces _init once: the carry's shapes come from that trace (issue 16.2)."""
+    fresh = _setup(sequence_model).agent
+    before = fresh.initial_carry(3)  # no init yet: one eval_shape of _init
+    agent = _setup(sequence_model).agent
+    state = agent.init(jax.random.key(0))
+    with monkeypatch.context() as patch:
+        patch.setattr(jax, "eval_shape", lambda *a, **k: pytest.fail("traced _init again"))
+        carry = agent.initial_carry(3)
+    initial = agent.wm.apply(state.wm_params, (3,), method=WorldModel.initial)
+    assert set(carry) == set(initial) | {"action"} == set(before)
+    for key, value in initial.items():
+        assert carry[key].shape == value.shape == before[key].shape
+        assert carry[key].dtype == value.dtype
