@@ -6,16 +6,21 @@ One command::
 
 A worker process trains ``R2I(task, preset="cpu", ...)`` in chunks of ``--chunk`` env steps;
 after each chunk it saves the model and the replay buffer (as ``CheckpointCallback`` with
-``save_replay_buffer=True`` does), and every fourth chunk it loads the saved model into a new
-object and checks that its deterministic actions equal the live model's. This process samples
+``save_replay_buffer=True`` does), and after its first chunk and every fourth one it loads the
+saved model into a new object and checks that its deterministic actions equal the live
+model's. This process samples
 the worker's resident memory (RSS, from ``/proc``) every second. Halfway it SIGKILLs the
 worker, at a random moment inside a chunk (so possibly inside a save), checks that the last
 checkpoint loads, and starts a second worker that resumes from it (``R2I.load`` + ``load_replay_
 buffer`` + ``learn(reset_num_timesteps=False)``) up to ``--steps``.
 
 The replay capacity (``buffer_size``) is set below the budget so that the buffer is full for
-most of the run: memory growth is measured from the first sample after the buffer is full (in
-each worker) to the largest later one; the target is at most 5 %. The full mode trains at
+most of the run: memory growth is measured, in each worker, from the first sample once the
+buffer is full and the first load check is done (:func:`steady_from`: that check's second
+model and its compile of ``predict`` are a one-off cost) to the largest later one; the target
+is at most 5 %. (A first run that took its first load check after the baseline measured that
+one-off step as growth, 9.4 % in the resumed worker and flat after it:
+``results/soak/history/``.) The full mode trains at
 ``train_ratio`` 16 instead of the preset's 256 (at 256, 100k env steps take hours on 2 cores);
 what a soak measures (memory, files, resume) does not depend on it. Writes ``soak.json`` and
 ``soak.png`` to ``--out``.
@@ -82,7 +87,7 @@ while model.num_timesteps < target:
     line = {"event": "chunk", "env_steps": model.num_timesteps, "t": time.time(),
             "replay": len(model.learner.replay), "updates": model._n_updates,
             "capacity": model.config.buffer_size}
-    if chunks % 4 == 0:
+    if chunks == 1 or chunks % 4 == 0:
         loaded = R2I.load(model_path)
         same = np.array_equal(loaded.predict(probe, deterministic=True)[0],
                               model.predict(probe, deterministic=True)[0])
@@ -184,12 +189,8 @@ def run(mode: str, out: str | os.PathLike[str], steps: int | None = None) -> dic
     if code != 0:
         raise RuntimeError(f"the resumed worker failed with exit status {code}")
     start = next(line for line in second.lines if line["event"] == "start")
-    capacity = overrides["buffer_size"]
-    full_first = next((ln["env_steps"] for ln in first.lines if ln.get("replay", 0) >= capacity
-                       and ln["event"] == "chunk"), None)  # fmt: skip
-    after_start = [ln["env_steps"] for ln in second.lines if ln["event"] == "chunk"]
-    phases = [growth(samples, "first", full_first if full_first is not None else 10**12),
-              growth(samples, "resumed", after_start[0] if after_start else 10**12)]  # fmt: skip
+    phases = [growth(samples, w.phase, steady_from(w.lines, overrides["buffer_size"]))
+              for w in (first, second)]  # fmt: skip
     checks = [ln["load_check"] for w in (first, second) for ln in w.lines if "load_check" in ln]
     result = {
         "benchmark": "soak",
@@ -224,6 +225,18 @@ def run(mode: str, out: str | os.PathLike[str], steps: int | None = None) -> dic
     (out / "soak.json").write_text(json.dumps(result, indent=1) + "\n")
     plot(result, out / "soak.png")
     return result
+
+
+def steady_from(lines: list[dict], capacity: int) -> int:
+    """Env steps from which a worker's memory should stay flat: its replay is full and its
+    first load check (a second model in the process, and the compile of ``predict`` for the
+    probe batch: a one-off cost) is done."""
+    chunks = [ln for ln in lines if ln["event"] == "chunk"]
+    full = next((ln["env_steps"] for ln in chunks if ln["replay"] >= capacity), None)
+    loaded = next((ln["env_steps"] for ln in chunks if "load_check" in ln), None)
+    if full is None or loaded is None:
+        return 10**12  # never steady: no growth is reported
+    return max(full, loaded)
 
 
 def _chunk_seconds(lines: list[dict]) -> float:

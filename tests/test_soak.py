@@ -69,3 +69,14 @@ def test_xla_options_names_the_train_step_parts() -> None:
     }  # fmt: skip
     for name, part in cases.items():
         assert xla.scope_of(name) == part, name
+
+
+def test_steady_state_starts_once_replay_is_full_and_the_first_load_is_done(soak: Any) -> None:
+    chunk = lambda steps, replay, **kw: {"event": "chunk", "env_steps": steps,  # noqa: E731
+                                         "replay": replay, **kw}  # fmt: skip
+    first = [chunk(5, 5, load_check=True), chunk(10, 10), chunk(15, 20), chunk(20, 20)]
+    assert soak.steady_from(first, capacity=20) == 15  # full at 15, loaded at 5
+    resumed = [{"event": "start", "env_steps": 50, "replay": 20}, chunk(55, 20), chunk(60, 20),
+               chunk(70, 20, load_check=True)]  # fmt: skip
+    assert soak.steady_from(resumed, capacity=20) == 70
+    assert soak.steady_from([chunk(5, 5)], capacity=20) == 10**12  # never steady
