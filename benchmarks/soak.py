@@ -15,12 +15,13 @@ checkpoint loads, and starts a second worker that resumes from it (``R2I.load`` 
 buffer`` + ``learn(reset_num_timesteps=False)``) up to ``--steps``.
 
 The replay capacity (``buffer_size``) is set below the budget so that the buffer is full for
-most of the run: memory growth is measured, in each worker, from the first sample once the
-buffer is full and the first load check is done (:func:`steady_from`: that check's second
-model and its compile of ``predict`` are a one-off cost) to the largest later one; the target
-is at most 5 %. (A first run that took its first load check after the baseline measured that
-one-off step as growth, 9.4 % in the resumed worker and flat after it:
-``results/soak/history/``.) The full mode trains at
+most of the run. Memory growth is measured in each worker once the buffer is full and the
+first load check is done (:func:`steady_from`: that check's second model and its compile of
+``predict`` are a one-off cost), as the largest later chunk peak over the first chunk's peak
+(:func:`growth`: RSS swings by about 6 % inside every chunk, so peaks are compared with
+peaks); the target is at most 5 %. A first full run took its first load check after the
+baseline and counted that one-off step as growth (9.4 % in the resumed worker, flat after
+it; ``results/soak/history/``). The full mode trains at
 ``train_ratio`` 16 instead of the preset's 256 (at 256, 100k env steps take hours on 2 cores);
 what a soak measures (memory, files, resume) does not depend on it. Writes ``soak.json`` and
 ``soak.png`` to ``--out``.
@@ -148,14 +149,24 @@ class Worker:
 
 
 def growth(samples: list[dict], phase: str, full_at: int) -> dict[str, Any]:
-    """RSS growth within ``phase`` from its first sample at >= ``full_at`` env steps."""
+    """RSS growth within ``phase`` from ``full_at`` env steps: the largest chunk peak after
+    the first against that first chunk's peak. RSS swings by about 6 % inside every chunk
+    (training and saving allocate and free), so chunk peaks are compared with chunk peaks; a
+    leak shows as peaks that climb. ``first_sample_growth`` is the cruder largest sample over
+    the first sample."""
     mine = [s for s in samples if s["phase"] == phase and s["env_steps"] >= full_at]
-    if len(mine) < 2:
+    chunks: dict[int, float] = {}
+    for s in mine:
+        chunks[s["env_steps"]] = max(chunks.get(s["env_steps"], 0.0), s["rss_mb"])
+    if len(chunks) < 2:
         return {"phase": phase, "samples": len(mine), "growth": None}
-    base, peak = mine[0]["rss_mb"], max(s["rss_mb"] for s in mine)
+    peaks = list(chunks.values())
+    base, peak = peaks[0], max(peaks)
+    crude = max(x["rss_mb"] for x in mine) / mine[0]["rss_mb"] - 1.0
     return {"phase": phase, "samples": len(mine), "from_env_steps": mine[0]["env_steps"],
             "base_mb": base, "peak_mb": peak, "last_mb": mine[-1]["rss_mb"],
-            "growth": peak / base - 1.0}  # fmt: skip
+            "chunk_peaks_mb": peaks, "growth": peak / base - 1.0,
+            "first_sample_growth": crude}  # fmt: skip
 
 
 def run(mode: str, out: str | os.PathLike[str], steps: int | None = None) -> dict[str, Any]:
@@ -246,8 +257,8 @@ def _chunk_seconds(lines: list[dict]) -> float:
 
 def markdown(result: dict[str, Any]) -> str:
     kill = result["kill"]
-    rows = ["| worker | RSS from (env steps) | base MiB | peak MiB | growth | target |",
-            "|---|---|---|---|---|---|"]  # fmt: skip
+    rows = ["| worker | RSS from (env steps) | first chunk peak MiB | largest chunk peak MiB | "
+            "growth | target |", "|---|---|---|---|---|---|"]  # fmt: skip
     for g in result["growth"]:
         if g["growth"] is None:
             rows.append(f"| {g['phase']} | - | - | - | (too few samples) | <= 5 % |")
@@ -292,7 +303,18 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--tiny", action="store_true", help="test-sized run")
     parser.add_argument("--steps", type=int, default=None, help="env steps in all")
     parser.add_argument("--out", default=str(pathlib.Path(__file__).parent / "results" / "soak"))
+    rescore = "recompute the growth of <out>/soak.json from its samples"
+    parser.add_argument("--rescore", action="store_true", help=rescore)
     args = parser.parse_args(argv)
+    if args.rescore:
+        path = pathlib.Path(args.out) / "soak.json"
+        result = json.loads(path.read_text())
+        result["growth"] = [growth(result["rss_samples"], g["phase"], g["from_env_steps"])
+                            for g in result["growth"]]  # fmt: skip
+        result["rescore_command"] = common.command_line("soak.py", argv)
+        path.write_text(json.dumps(result, indent=1) + "\n")
+        common.print_report(result, markdown(result), args.out, "soak")
+        return result
     mode = "tiny" if args.tiny else "quick" if args.quick else "full"
     result = run(mode, args.out, args.steps)
     result["command"] = common.command_line("soak.py", argv)

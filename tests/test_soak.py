@@ -22,13 +22,16 @@ def _samples(phase: str, points: list[tuple[int, float]]) -> list[dict]:
             for i, (s, mb) in enumerate(points)]  # fmt: skip
 
 
-def test_growth_counts_from_the_first_sample_once_replay_is_full(soak: Any) -> None:
-    samples = _samples("first", [(0, 500.0), (100, 900.0), (200, 1000.0), (300, 1040.0),
-                                 (400, 1020.0)]) + _samples("resumed", [(400, 2000.0)])  # fmt: skip
+def test_growth_compares_chunk_peaks_once_replay_is_full(soak: Any) -> None:
+    samples = _samples("first", [(0, 500.0), (100, 900.0), (200, 1000.0), (200, 1100.0),
+                                 (300, 1050.0), (300, 1144.0), (400, 1020.0)])  # fmt: skip
+    samples += _samples("resumed", [(400, 2000.0)])
     g = soak.growth(samples, "first", full_at=200)
-    assert g["from_env_steps"] == 200 and g["base_mb"] == 1000.0 and g["peak_mb"] == 1040.0
-    assert g["growth"] == pytest.approx(0.04)
-    assert soak.growth(samples, "resumed", full_at=0)["growth"] is None  # one sample only
+    assert g["chunk_peaks_mb"] == [1100.0, 1144.0, 1020.0]
+    assert g["base_mb"] == 1100.0 and g["peak_mb"] == 1144.0
+    assert g["growth"] == pytest.approx(0.04)  # peaks against peaks: the swing inside a chunk
+    assert g["first_sample_growth"] == pytest.approx(0.144)  # is not growth
+    assert soak.growth(samples, "resumed", full_at=0)["growth"] is None  # one chunk only
 
 
 def test_rss_of_this_process_is_read(soak: Any) -> None:
