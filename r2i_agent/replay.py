@@ -6,11 +6,14 @@ may cross any number of episode boundaries: the stored ``is_first`` / ``is_last`
 ``is_terminal`` flags travel with it and the world model's resettable scan handles them.
 
 This mirrors the reference's chunked, disk-backed replay (``generic_lfs.py``; spec §2.3), which
-also yields uniformly offset windows that ignore episode boundaries and are evicted FIFO, but it
-keeps everything in preallocated NumPy arrays. Keeping ``B x T`` constant and marking
-boundaries with ``is_first`` (instead of padding whole episodes) is what the "sequence sampling"
-complaints in the API contract (§5) ask for; ``state_dict`` / ``save`` / ``load`` make the
-buffer resumable (contract §5, "Resuming training").
+also yields uniformly offset windows that ignore episode boundaries and are evicted FIFO. By
+default it keeps everything in preallocated NumPy arrays; with ``directory=PATH`` the streams
+live in chunked ``.npy`` files under ``PATH`` instead (:mod:`r2i_agent.replay_disk`: bounded
+process memory, crash-safe, resumable), and sampling gives exactly the same windows.
+Keeping ``B x T`` constant and marking boundaries with ``is_first`` (instead of padding whole
+episodes) is what the "sequence sampling" complaints in the API contract (§5) ask for;
+``state_dict`` / ``save`` / ``load`` make the buffer resumable (contract §5, "Resuming
+training").
 
 Step record convention (spec §2.3): record ``t`` holds obs ``o_t``, the reward received on arrival
 at ``o_t``, the flags, and the action chosen at ``o_t``.
@@ -26,6 +29,7 @@ from typing import Any
 import numpy as np
 
 from r2i_agent.atomic import atomic_write
+from r2i_agent.replay_disk import DEFAULT_CHUNK_SIZE, DiskStore, read_meta_file
 
 __all__ = ["SequenceReplay"]
 
@@ -53,16 +57,31 @@ class SequenceReplay:
         n_envs: number of env streams.
         seed: seed of the sampling RNG. The same seed and the same sequence of adds give the
             same samples.
+        directory: keep the streams in chunked files under this folder instead of RAM
+            (:mod:`r2i_agent.replay_disk`). A folder that already holds a replay is resumed
+            (its capacity and ``n_envs`` must match; its RNG state replaces ``seed``'s); one
+            that another live replay has open is refused (``ReplayDirectoryLocked``). Call
+            :meth:`flush` to make everything added so far durable and :meth:`close` when done;
+            a process killed outright loses at most the last ``chunk_size`` records per stream.
+        chunk_size: slots per stream in one chunk file (``directory`` only).
 
     Storage is allocated on the first ``add`` / ``add_env``, whose keys, per-key shapes and
     dtypes then stay fixed; each key gets one array of shape ``(n_envs, capacity // n_envs,
     ...)``, so memory is bounded by ``capacity`` from the start (see ``nbytes``).
     """
 
-    def __init__(self, capacity: int, n_envs: int, seed: int = 0) -> None:
+    def __init__(
+        self,
+        capacity: int,
+        n_envs: int,
+        seed: int = 0,
+        directory: str | os.PathLike[str] | None = None,
+        chunk_size: int = DEFAULT_CHUNK_SIZE,
+    ) -> None:
         capacity = _check_int("capacity", capacity, 1)
         n_envs = _check_int("n_envs", n_envs, 1)
         seed = _check_int("seed", seed, 0)
+        chunk_size = _check_int("chunk_size", chunk_size, 1)
         if capacity // n_envs < 1:
             raise ValueError(
                 f"capacity={capacity} is smaller than n_envs={n_envs}: each env stream would "
@@ -78,6 +97,98 @@ class SequenceReplay:
         self._count = np.zeros(n_envs, dtype=np.int64)  # records stored in each stream
         self._num_added = 0
         self._env_ids = np.arange(n_envs)
+        self._layout: dict[str, tuple[tuple[int, ...], np.dtype]] = {}  # fixed by the first add
+        self._disk: DiskStore | None = None
+        if directory is not None:
+            self._disk = DiskStore(directory, self._cap, n_envs, chunk_size)
+            try:
+                self._resume(self._disk.read_meta())
+            except BaseException:
+                self._disk.close()
+                raise
+
+    @classmethod
+    def open(cls, directory: str | os.PathLike[str]) -> SequenceReplay:
+        """Reopen the replay kept in ``directory`` (its capacity, ``n_envs``, chunk size)."""
+        meta = read_meta_file(directory)
+        args = (meta["capacity"], meta["n_envs"], meta["seed"])
+        return cls(*args, directory=directory, chunk_size=meta["chunk_size"])
+
+    # ------------------------------------------------------------------ disk
+
+    @property
+    def directory(self) -> str | None:
+        """The folder holding the streams, or ``None`` for an in-RAM replay."""
+        return None if self._disk is None else str(self._disk.directory)
+
+    def _disk_state(self) -> dict[str, Any]:
+        return {
+            "capacity": self.capacity,
+            "n_envs": self.n_envs,
+            "seed": self.seed,
+            "num_added": self._num_added,
+            "pos": self._pos.tolist(),
+            "count": self._count.tolist(),
+            "rng_state": self._rng.bit_generator.state,
+        }
+
+    def _resume(self, meta: dict[str, Any] | None) -> None:
+        """Take over the state of an existing replay directory (see ``replay_disk``)."""
+        disk = self._disk
+        assert disk is not None
+        if meta is None:
+            disk.write_meta(self._disk_state(), clean=True)
+            return
+        where = f"replay directory {str(disk.directory)!r}"
+        if (meta["capacity"], meta["n_envs"]) != (self.capacity, self.n_envs):
+            raise ValueError(
+                f"{where} holds a replay with capacity={meta['capacity']}, n_envs="
+                f"{meta['n_envs']}; this one has capacity={self.capacity}, n_envs={self.n_envs}. "
+                "Use the same buffer_size and n_envs, or another directory."
+            )
+        if meta["chunk_size"] != disk.chunk_size:
+            raise ValueError(
+                f"{where} uses chunk_size={meta['chunk_size']}, not {disk.chunk_size}; pass "
+                f"chunk_size={meta['chunk_size']} (or use SequenceReplay.open)."
+            )
+        layout = {k: (tuple(s), np.dtype(d)) for k, s, d in meta["layout"]}
+        pos = np.asarray(meta["pos"], np.int64)
+        count = np.asarray(meta["count"], np.int64)
+        if not meta["clean"]:
+            count = disk.surviving_counts(pos, count)
+        if layout:
+            disk.allocate(layout)
+        self._layout = layout
+        self.seed = int(meta["seed"])
+        self._pos, self._count = pos, count
+        self._num_added = int(meta["num_added"])
+        self._rng.bit_generator.state = meta["rng_state"]
+        disk.write_meta(self._disk_state(), clean=True)
+
+    def flush(self) -> None:
+        """Make every record added so far durable on disk (a no-op for an in-RAM replay)."""
+        if self._disk is not None:
+            self._check_open()
+            self._disk.write_meta(self._disk_state(), clean=True)
+
+    def close(self) -> None:
+        """Flush and release the directory (its lock and files); in RAM, a no-op. Idempotent."""
+        if self._disk is not None and not self._disk.closed:
+            self.flush()
+            self._disk.close()
+
+    def _check_open(self) -> None:
+        if self._disk is not None and self._disk.closed:
+            raise ValueError(
+                f"this replay's directory {self.directory!r} was closed; reopen it with "
+                "SequenceReplay.open(directory)"
+            )
+
+    def __enter__(self) -> SequenceReplay:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
 
     # ------------------------------------------------------------------ sizes
 
@@ -93,13 +204,20 @@ class SequenceReplay:
 
     @property
     def nbytes(self) -> int:
-        """Bytes of the preallocated storage (0 before the first add)."""
-        return sum(int(a.nbytes) for a in self._data.values())
+        """Bytes of the preallocated storage, in RAM or on disk (0 before the first add)."""
+        return self.n_envs * self._cap * self._record_bytes() if self._layout else 0
 
     @property
     def keys(self) -> tuple[str, ...]:
         """Keys fixed by the first add (empty before it)."""
-        return tuple(self._data)
+        return tuple(self._layout)
+
+    def layout(self) -> dict[str, tuple[tuple[int, ...], np.dtype]]:
+        """``key -> (shape of one record's value, dtype)``, fixed by the first add."""
+        return dict(self._layout)
+
+    def _record_bytes(self) -> int:
+        return sum(int(d.itemsize * np.prod(s, dtype=np.int64)) for s, d in self._layout.values())
 
     def __len__(self) -> int:
         """Total number of records stored now, over all streams."""
@@ -118,11 +236,9 @@ class SequenceReplay:
         """
         if step is not None:
             return sum(int(np.asarray(v).nbytes) for v in step.values())
-        if not self._data:
+        if not self._layout:
             raise ValueError("bytes_per_step(): nothing added yet; pass an example step")
-        return sum(
-            int(a.itemsize * np.prod(a.shape[2:], dtype=np.int64)) for a in self._data.values()
-        )
+        return self._record_bytes()
 
     def can_sample(self, batch_length: int) -> bool:
         """Whether some stream holds at least ``batch_length`` records."""
@@ -140,14 +256,20 @@ class SequenceReplay:
     def add(self, step: Mapping[str, Any]) -> None:
         """Append one vector step (values with leading dim ``n_envs``); each stream grows by 1."""
         values = self._validate(step, lead=(self.n_envs,), where="add")
-        if not self._data:
+        if not self._layout:
             self._allocate({k: (v.shape[1:], v.dtype) for k, v in values.items()})
         pos = self._pos
-        for key, value in values.items():
-            self._data[key][self._env_ids, pos] = value
+        if self._disk is None:
+            for key, value in values.items():
+                self._data[key][self._env_ids, pos] = value
+        else:
+            self._mark_dirty()
+            for i in range(self.n_envs):
+                self._disk.write(i, int(pos[i]), {k: v[i] for k, v in values.items()})
         self._pos = (pos + 1) % self._cap
         self._count = np.minimum(self._count + 1, self._cap)
         self._num_added += self.n_envs
+        self._flush_at_chunk_border(self._pos)
 
     def add_env(self, env_index: int, step: Mapping[str, Any]) -> None:
         """Append one record (values without the ``n_envs`` dim) to the stream of ``env_index``.
@@ -159,14 +281,33 @@ class SequenceReplay:
         if i >= self.n_envs:
             raise ValueError(f"env_index must be < n_envs={self.n_envs}, got {i}")
         values = self._validate(step, lead=(), where="add_env")
-        if not self._data:
+        if not self._layout:
             self._allocate({k: (v.shape, v.dtype) for k, v in values.items()})
         pos = int(self._pos[i])
-        for key, value in values.items():
-            self._data[key][i, pos] = value
+        if self._disk is None:
+            for key, value in values.items():
+                self._data[key][i, pos] = value
+        else:
+            self._mark_dirty()
+            self._disk.write(i, pos, values)
         self._pos[i] = (pos + 1) % self._cap
         self._count[i] = min(int(self._count[i]) + 1, self._cap)
         self._num_added += 1
+        self._flush_at_chunk_border(self._pos[i : i + 1])
+
+    def _mark_dirty(self) -> None:
+        """Before the first write after a clean flush, say on disk that writes may follow."""
+        disk = self._disk
+        assert disk is not None
+        self._check_open()
+        if disk.clean:
+            disk.write_meta(self._disk_state(), clean=False)
+
+    def _flush_at_chunk_border(self, new_pos: np.ndarray) -> None:
+        """On disk, write the meta once a stream has filled its chunk (see ``replay_disk``)."""
+        disk = self._disk
+        if disk is not None and ((new_pos % disk.chunk_size == 0) | (new_pos == 0)).any():
+            disk.write_meta(self._disk_state(), clean=False)
 
     def _validate(
         self, step: Mapping[str, Any], lead: tuple[int, ...], where: str
@@ -180,7 +321,7 @@ class SequenceReplay:
             if not isinstance(key, str):
                 raise ValueError(f"{where}(): keys must be str, got {key!r}")
         values = {k: np.asarray(v) for k, v in step.items()}
-        if not self._data:
+        if not self._layout:
             for key, value in values.items():
                 if value.dtype.hasobject or value.dtype.fields is not None:
                     raise ValueError(
@@ -193,30 +334,33 @@ class SequenceReplay:
                         f"got shape {value.shape}"
                     )
             return values
-        missing = sorted(set(self._data) - set(values))
-        extra = sorted(set(values) - set(self._data))
+        missing = sorted(set(self._layout) - set(values))
+        extra = sorted(set(values) - set(self._layout))
         if missing or extra:
             raise ValueError(
                 f"{where}(): keys differ from the first add: missing {missing}, extra {extra} "
-                f"(expected {sorted(self._data)}, got {sorted(values)})"
+                f"(expected {sorted(self._layout)}, got {sorted(values)})"
             )
         for key, value in values.items():
-            store = self._data[key]
-            expected = lead + store.shape[2:]
+            shape, dtype = self._layout[key]
+            expected = lead + shape
             if value.shape != expected:
                 raise ValueError(
                     f"{where}(): key {key!r}: expected shape {expected}, got {value.shape}"
                 )
-            if value.dtype != store.dtype and not np.can_cast(
-                value.dtype, store.dtype, casting="same_kind"
-            ):
+            if value.dtype != dtype and not np.can_cast(value.dtype, dtype, casting="same_kind"):
                 raise ValueError(
-                    f"{where}(): key {key!r}: expected dtype {store.dtype}, got {value.dtype} "
+                    f"{where}(): key {key!r}: expected dtype {dtype}, got {value.dtype} "
                     "(only same-kind casts are accepted)"
                 )
         return values
 
     def _allocate(self, spec: Mapping[str, tuple[tuple[int, ...], np.dtype]]) -> None:
+        self._layout = {k: (tuple(s), np.dtype(d)) for k, (s, d) in spec.items()}
+        if self._disk is not None:
+            self._check_open()
+            self._disk.allocate(self._layout)
+            return
         # np.zeros lets the OS commit pages lazily, but the size is fixed by capacity up front.
         self._data = {
             key: np.zeros((self.n_envs, self._cap, *shape), dtype=dtype)
@@ -263,10 +407,14 @@ class SequenceReplay:
         env = np.searchsorted(ends, flat, side="right")  # (B,)
         offset = flat - (ends[env] - starts[env])  # start, counted from the oldest record
         oldest = (self._pos[env] - self._count[env]) % self._cap
-        t = np.arange(batch_length)
-        idx = (oldest[:, None] + offset[:, None] + t[None, :]) % self._cap  # (B, T)
-        env_idx = env[:, None]
-        batch = {key: store[env_idx, idx] for key, store in self._data.items()}
+        if self._disk is not None:
+            self._check_open()
+            batch = self._disk.windows(env, (oldest + offset) % self._cap, batch_length)
+        else:
+            t = np.arange(batch_length)
+            idx = (oldest[:, None] + offset[:, None] + t[None, :]) % self._cap  # (B, T)
+            env_idx = env[:, None]
+            batch = {key: store[env_idx, idx] for key, store in self._data.items()}
         if "is_first" in batch:
             batch["is_first"][:, 0] = True
         return batch
@@ -283,6 +431,7 @@ class SequenceReplay:
         return self._state(copy=True)
 
     def _state(self, copy: bool) -> dict[str, Any]:
+        self._refuse_on_disk("state_dict() / save()")
         return {
             "format": _FORMAT,
             "version": _VERSION,
@@ -312,6 +461,7 @@ class SequenceReplay:
 
         The state is validated completely before anything is changed; arrays are copied.
         """
+        self._refuse_on_disk("load_state_dict()")
         if not isinstance(state, Mapping):
             raise ValueError(f"state must be a mapping, got {type(state).__name__}")
         need = ("format", "version", "capacity", "n_envs", "seed", "num_added", "pos", "count")
@@ -376,7 +526,16 @@ class SequenceReplay:
         self._pos = pos.astype(np.int64, copy=True)
         self._count = count.astype(np.int64, copy=True)
         self._data = arrays
+        self._layout = {k: (a.shape[2:], a.dtype) for k, a in arrays.items()}
         self._rng = rng
+
+    def _refuse_on_disk(self, what: str) -> None:
+        if self._disk is not None:
+            raise ValueError(
+                f"{what} copies a replay into RAM; this one lives in {self.directory!r}, which "
+                "is its own persistent copy: call flush(), then SequenceReplay.open(directory) "
+                "(or R2I.load(..., replay_dir=directory)) to resume it"
+            )
 
     def save(self, path: str | os.PathLike[str]) -> None:
         """Write the buffer to ``path`` (exactly that name) as an ``.npz`` archive, atomically.
