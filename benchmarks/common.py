@@ -21,6 +21,7 @@ Figures: :func:`pyplot` (matplotlib with the Agg backend) and :func:`save_figure
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import os
 import pathlib
@@ -33,6 +34,9 @@ from typing import Any, TypeVar
 
 EVAL_SEED_OFFSET = 10_000
 """Evaluation envs are seeded ``EVAL_SEED_OFFSET + seed``, apart from the training env."""
+# One folder per study (``results/<study>/``, the script's name), each with a README.md saying
+# what was asked, the command, the commit and the verdict; superseded runs go in its history/.
+RESULTS = pathlib.Path(__file__).parent / "results"
 T = TypeVar("T")
 
 
@@ -384,6 +388,27 @@ def write_json(path: pathlib.Path, result: dict[str, Any]) -> None:
     tmp.replace(path)
 
 
+def study_dir(study: str) -> pathlib.Path:
+    """``benchmarks/results/<study>``: where the script ``<study>.py`` writes by default."""
+    return RESULTS / study
+
+
+def variant_key(overrides: dict[str, Any], key: str | None, base: str) -> str:
+    """The short file name of a run with config ``overrides``: ``key`` when one is given, else
+    ``base`` for no overrides and ``base-<6 hex digits of the overrides>`` otherwise.
+
+    The overrides themselves are recorded inside the JSON, never spelt out in the file name.
+    """
+    if key is not None:
+        if not key or not all(c.isalnum() or c in "-_." for c in key) or key.startswith("."):
+            raise ValueError(f"--key takes letters, digits, '-', '_' and '.', not {key!r}")
+        return key
+    if not overrides:
+        return base
+    digest = hashlib.sha1(json.dumps(overrides, sort_keys=True).encode()).hexdigest()[:6]
+    return f"{base}-{digest}"
+
+
 def command_line(script: str, argv: Sequence[str] | None) -> str:
     """The command for the JSON: ``python benchmarks/<script> <args>``."""
     args = list(sys.argv[1:] if argv is None else argv)
@@ -607,7 +632,7 @@ def seed_arg(text: str) -> int | list[int]:
 def add_run_arguments(parser: argparse.ArgumentParser, train_ratio_default: str) -> None:
     """Add ``--out``, ``--steps``, ``--seeds``, ``--r2i-train-ratio``, ``--tasks`` and
     ``--agents`` (agent benchmarks)."""
-    parser.add_argument("--out", default=str(pathlib.Path(__file__).parent / "results"))
+    parser.add_argument("--out", default=None, help="default: benchmarks/results/<script name>")
     parser.add_argument("--steps", type=int, default=None, help="env-step budget per run")
     help = "K: seeds 0 .. K-1; or a comma-separated list of seeds, such as 1,2"
     parser.add_argument("--seeds", type=seed_arg, default=None, help=help)
@@ -637,6 +662,7 @@ def run_main(
     seeds, r2i_train_ratio, command, only_tasks, only_agents)``. Returns the result.
     """
     args = parser.parse_args(argv)
+    args.out = args.out or str(study_dir(name))
     command = command_line(f"{name}.py", argv)
     try:
         if args.merge:

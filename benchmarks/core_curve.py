@@ -12,10 +12,12 @@ scores both, and the action actually taken, against the env's rule (the suit sho
 before), on the rewarded steps.
 
     python benchmarks/core_curve.py r2i/RepeatPrevious-Easy-v0 '{"actor_lr": 3e-4}' \\
-        [--preset cpu] [--steps 20000] [--every 5000] [--minutes 60] [--seed 0] [--out DIR]
+        [--key KEY] [--preset cpu] [--steps 20000] [--every 5000] [--minutes 60] [--seed 0]
+        [--out DIR]
 
-writes ``core_curve_<task>_<overrides>.json`` and ``.png`` to ``--out``
-(default ``benchmarks/results``).
+writes ``<KEY>.json`` and ``.png`` to ``--out`` (default ``benchmarks/results/core_curve``). The
+key is a short name for the variant (default: the task, plus 6 hex digits of the overrides when
+there are any); the task, preset and overrides are recorded inside the JSON.
 """
 
 from __future__ import annotations
@@ -160,17 +162,18 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--minutes", type=float, default=60.0)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--probe", action="store_true", help="world model vs actor (see above)")
-    parser.add_argument("--out", default="benchmarks/results")
+    parser.add_argument("--key", default=None, help="the variant's file name (see above)")
+    parser.add_argument("--out", default=str(common.study_dir("core_curve")))
     args = parser.parse_args(argv)
     overrides = json.loads(args.overrides)
-    slug = "_".join([args.env_id.split("/")[-1], *(f"{k}-{v}" for k, v in overrides.items())])
+    slug = common.variant_key(overrides, args.key, args.env_id.split("/")[-1])
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     command = common.command_line("core_curve.py", argv)
 
     def save(result: dict[str, Any]) -> dict[str, Any]:
         report = {"command": command, "machine": common.machine_info(), **result}
-        common.write_json(out / f"core_curve_{slug}.json", report)
+        common.write_json(out / f"{slug}.json", report)
         curve = result["curve"]
         steps = [c["env_steps"] for c in curve]
         plt = common.pyplot()
@@ -184,7 +187,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 axes[0, 1].plot(steps, [c[name] for c in curve], "o-", label=name)
             axes[0, 1].set(xlabel="env steps", ylabel="accuracy on rewarded replay steps")
             axes[0, 1].legend()
-        common.save_figure(fig, out / f"core_curve_{slug}.png", dpi=110)
+        common.save_figure(fig, out / f"{slug}.png", dpi=110)
         return report
 
     result = run(args.env_id, overrides, args.preset, args.steps, args.every, args.minutes,

@@ -4,10 +4,11 @@ Trains ``R2I(env_id, preset="cpu", train_ratio=128, seed=0)`` in chunks of ``--c
 agent steps and, after each chunk, evaluates 3 deterministic episodes with SB3's
 ``evaluate_policy`` on the training VecEnv. A random policy returns about 13 (env_specs §4).
 
-    python benchmarks/dmc_learning.py [--chunks 3] [--chunk 2500] [--out benchmarks/results]
+    python benchmarks/dmc_learning.py [--chunks 3] [--chunk 2500] [--out DIR]
 
-writes ``dmc_learning.json`` and ``dmc_learning.png``. 3 x 2500 steps took 47 minutes on the
-shared 2-core CPU (load average 6-8).
+writes ``dmc_learning.json`` and ``dmc_learning.png`` to DIR (default
+``benchmarks/results/dmc_learning``). 3 x 2500 steps took 47 minutes on the shared 2-core CPU
+(load average 6-8).
 """
 
 from __future__ import annotations
@@ -31,7 +32,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--env", default="dm_control/cartpole-swingup-v0")
     parser.add_argument("--chunks", type=int, default=3)
     parser.add_argument("--chunk", type=int, default=2500)
-    parser.add_argument("--out", default="benchmarks/results")
+    parser.add_argument("--out", default=str(common.study_dir("dmc_learning")))
     args = parser.parse_args(argv)
     from stable_baselines3.common.evaluation import evaluate_policy
 

@@ -2,7 +2,7 @@
 
 One command::
 
-    python benchmarks/env_throughput.py [--quick] [--out benchmarks/results]
+    python benchmarks/env_throughput.py [--quick] [--out benchmarks/results/env_throughput]
 
 * **Throughput**: ``r2i/MemoryMaze-9x9-v0`` in SB3's ``SubprocVecEnv`` (one worker process per
   env) for n_envs in {1, 2, 4} (``--quick``: {1, 2} and fewer steps), uniformly random actions.
@@ -33,7 +33,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
-from common import machine_info, pyplot, save_figure  # noqa: E402
+from common import machine_info, pyplot, save_figure, study_dir  # noqa: E402
 
 ENV_ID = "r2i/MemoryMaze-9x9-v0"
 
@@ -207,7 +207,7 @@ def markdown(result: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="n_envs 1 and 2, few steps")
-    parser.add_argument("--out", default=str(pathlib.Path(__file__).parent / "results"))
+    parser.add_argument("--out", default=str(study_dir("env_throughput")))
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     result = run("quick" if args.quick else "full", args.out, args.seed)

@@ -290,7 +290,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="RepeatPrevious-Easy, 512 steps")
     parser.add_argument("--tiny", action="store_true", help="test-sized run")
-    parser.add_argument("--out", default=str(pathlib.Path(__file__).parent / "results"))
+    parser.add_argument("--out", default=str(common.study_dir("learn_profile")))
     parser.add_argument("--steps", type=int, default=None, help="profiled env steps per task")
     args = parser.parse_args(argv)
     mode = "tiny" if args.tiny else "quick" if args.quick else "full"

@@ -2,7 +2,7 @@
 
 One command::
 
-    python benchmarks/memory.py [--quick] [--out benchmarks/results] [--steps N] [--seeds K]
+    python benchmarks/memory.py [--quick] [--out benchmarks/results/memory] [--steps N] [--seeds K]
 
 Tasks: ``r2i/MemoryLength-<L>-v0`` for L in 10, 30, 60, 100 (bsuite ``memory_len``: recall
 the context bit after L steps, return +1 or -1) and ``r2i/DiscountingChain-<d>-v0`` for d in

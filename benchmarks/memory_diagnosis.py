@@ -10,9 +10,12 @@ Tasks: ``xor`` is bsuite's memory_len (+1 iff the last action equals the remembe
 ``repeat`` is POPGym's RepeatPrevious with k = LENGTH (4, 32 or 64 for Easy, Medium, Hard),
 scored on every rewarded step (reward ±1/(N-k) for the suit seen k-1 steps earlier).
 
-    python benchmarks/memory_diagnosis.py [--quick] [--out benchmarks/results]
+    python benchmarks/memory_diagnosis.py [--quick] [--out benchmarks/results/memory_diagnosis]
+    python benchmarks/memory_diagnosis.py --variant TASK LENGTH OVERRIDES [--key KEY] [--steps N]
 
-writes ``memory_diagnosis.json`` and ``memory_diagnosis.png``.
+writes ``memory_diagnosis.json`` and ``memory_diagnosis.png``; a single ``--variant`` writes
+``<KEY>.json`` and ``.png`` instead (default key: ``<task><length>``, plus 6 hex digits of the
+overrides when there are any; the overrides are recorded inside the JSON).
 """
 
 from __future__ import annotations
@@ -211,7 +214,8 @@ def plot(results: list[dict], path: Path) -> None:
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="4 variants, 1500 updates each")
-    parser.add_argument("--out", default="benchmarks/results")
+    parser.add_argument("--out", default=str(common.study_dir("memory_diagnosis")))
+    parser.add_argument("--key", default=None, help="a --variant's file name (see above)")
     parser.add_argument(
         "--variant",
         nargs=3,
@@ -230,8 +234,7 @@ def main(argv: list[str] | None = None) -> dict:
     results = [run_variant(t, m, o, steps, every) for t, m, o in variants]
     name = "memory_diagnosis"
     if args.variant:
-        slugs = [f"{k}-{v}" for k, v in variants[0][2].items()]
-        name = "_".join([f"{name}_{task}{length}", *slugs])
+        name = common.variant_key(variants[0][2], args.key, f"{task}{length}")
     report = {
         "command": " ".join(["python benchmarks/memory_diagnosis.py", *(argv or sys.argv[1:])]),
         "machine": common.machine_info(),

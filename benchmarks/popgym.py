@@ -2,7 +2,7 @@
 
 One command::
 
-    python benchmarks/popgym.py [--quick | --full] [--out benchmarks/results] [--steps N]
+    python benchmarks/popgym.py [--quick | --full] [--out benchmarks/results/popgym] [--steps N]
                                 [--seeds K]
 
 Tasks: the bundled POPGym ports ``r2i/RepeatPrevious-*``, ``r2i/Autoencode-*`` and

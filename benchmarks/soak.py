@@ -302,7 +302,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--quick", action="store_true", help="20k env steps")
     parser.add_argument("--tiny", action="store_true", help="test-sized run")
     parser.add_argument("--steps", type=int, default=None, help="env steps in all")
-    parser.add_argument("--out", default=str(pathlib.Path(__file__).parent / "results" / "soak"))
+    parser.add_argument("--out", default=str(common.study_dir("soak")))
     rescore = "recompute the growth of <out>/soak.json from its samples"
     parser.add_argument("--rescore", action="store_true", help=rescore)
     args = parser.parse_args(argv)

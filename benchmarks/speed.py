@@ -2,7 +2,7 @@
 
 One command::
 
-    python benchmarks/speed.py [--quick | --gpu] [--out benchmarks/results]
+    python benchmarks/speed.py [--quick | --gpu] [--out benchmarks/results/speed]
 
 For every (setting, batch shape) it builds three agents, ``s3m`` (parallel scan), ``gru`` and
 ``s3m`` with ``scan="sequential"``, compiles their functions, then times them *interleaved*
@@ -43,7 +43,7 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import optax  # noqa: E402
-from common import machine_info, print_report, pyplot, save_figure  # noqa: E402
+from common import machine_info, print_report, pyplot, save_figure, study_dir  # noqa: E402
 from jax.extend import core as jcore  # noqa: E402
 
 import r2i_agent  # noqa: E402,F401  (registers the r2i/ envs)
@@ -521,7 +521,7 @@ def main(argv: list[str] | None = None) -> None:
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--quick", action="store_true", help="reduced set, at most 5 minutes")
     mode.add_argument("--gpu", action="store_true", help="the GPU recipe (paper-size settings)")
-    parser.add_argument("--out", default=str(pathlib.Path(__file__).parent / "results"))
+    parser.add_argument("--out", default=str(study_dir("speed")))
     parser.add_argument("--repeats", type=int, default=None)
     args = parser.parse_args(argv)
     result = run("quick" if args.quick else "gpu" if args.gpu else "full", args.out, args.repeats)

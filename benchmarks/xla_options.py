@@ -211,7 +211,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--quick", action="store_true", help="RepeatPrevious-Easy only")
     parser.add_argument("--tiny", action="store_true", help="test-sized run")
     parser.add_argument("--repeats", type=int, default=None)
-    parser.add_argument("--out", default=str(pathlib.Path(__file__).parent / "results" / "xla"))
+    parser.add_argument("--out", default=str(common.study_dir("xla_options")))
     args = parser.parse_args(argv)
     mode = "tiny" if args.tiny else "quick" if args.quick else "full"
     result = run(mode, args.out, args.repeats)

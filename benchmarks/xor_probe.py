@@ -12,7 +12,7 @@ zeros (DreamerV3's reward head) or lecun-normal (flax's default). ``aux`` adds a
 reconstructs every input from (noise, h[, x]), as the world model's decoder shares its trunk.
 It reports the last-step sign accuracy on 1024 held-out sequences against updates.
 
-    python benchmarks/xor_probe.py [--quick] [--out benchmarks/results]
+    python benchmarks/xor_probe.py [--quick] [--out benchmarks/results/xor_probe]
 
 writes ``xor_probe.json`` and ``xor_probe.png``.
 """
@@ -164,7 +164,7 @@ def plan(quick: bool) -> tuple[list[Setting], int]:
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="5 settings, 3000 updates each")
-    parser.add_argument("--out", default="benchmarks/results")
+    parser.add_argument("--out", default=str(common.study_dir("xor_probe")))
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

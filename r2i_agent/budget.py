@@ -22,13 +22,11 @@ MEASURED: dict[tuple[str, str], tuple[int, str]] = {
     ),
     ("cpu", "r2i/MemoryLength-30-v0"): (
         16_384,
-        "success by 4096 env steps in a 16,384-step run "
-        "(benchmarks/results/memory_train_ratio_256)",
+        "success by 4096 env steps in a 16,384-step run (benchmarks/results/memory)",
     ),
     ("cpu", "r2i/MemoryLength-60-v0"): (
         16_384,
-        "success by 6144 env steps in a 16,384-step run "
-        "(benchmarks/results/memory_train_ratio_256)",
+        "success by 6144 env steps in a 16,384-step run (benchmarks/results/memory)",
     ),
     ("cpu", "r2i/RepeatPrevious-Easy-v0"): (
         30_000,

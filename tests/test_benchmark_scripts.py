@@ -16,7 +16,7 @@ import numpy as np
 import pytest
 
 import r2i_agent  # noqa: F401  (registers the envs)
-from tests._bench import load_benchmark
+from tests._bench import ROOT, load_benchmark
 
 pytest.importorskip("sb3_contrib")
 
@@ -239,11 +239,12 @@ def test_core_curve_repeat_previous_rule_matches_the_env() -> None:
 
 def test_core_curve_json_png_and_probe_records(tmp_path: pathlib.Path) -> None:
     """benchmarks/core_curve.py on a tiny budget: one evaluation per ``--every`` env steps, each
-    with the world-model/actor split of ``--probe``, and the JSON and PNG named by the overrides."""
+    with the world-model/actor split of ``--probe``, and the JSON and PNG named by ``--key``
+    with the overrides recorded inside."""
     core_curve = _load("core_curve")
     overrides = '{"batch_size": 2, "batch_length": 8, "learning_starts": 64, "train_ratio": 16}'
     args = ["r2i/RepeatPrevious-Easy-v0", overrides, "--steps", "128", "--every", "64"]
-    report = core_curve.main([*args, "--probe", "--out", str(tmp_path)])
+    report = core_curve.main([*args, "--probe", "--key", "tiny", "--out", str(tmp_path)])
     assert [c["env_steps"] for c in report["curve"]] == [64, 128]
     assert all(-1.0 <= c["mean_return"] <= 1.0 for c in report["curve"])
     assert report["curve"][-1]["train_steps"] > 0
@@ -254,9 +255,25 @@ def test_core_curve_json_png_and_probe_records(tmp_path: pathlib.Path) -> None:
             assert 0.0 <= record[name] <= 1.0, name
     # At the first evaluation the replay holds only the prefill, which acts at random: 1 in 4.
     assert 0.15 < report["curve"][0]["taken_accuracy"] < 0.35
-    stem = "core_curve_RepeatPrevious-Easy-v0_batch_size-2_batch_length-8_learning_starts-64"
-    stem += "_train_ratio-16"
-    saved = json.loads((tmp_path / f"{stem}.json").read_text())
+    saved = json.loads((tmp_path / "tiny.json").read_text())
     assert saved["command"].startswith("python benchmarks/core_curve.py r2i/RepeatPrevious-Easy")
+    assert saved["overrides"] == json.loads(overrides)
     assert saved["curve"] == report["curve"]
-    assert (tmp_path / f"{stem}.png").stat().st_size > 0
+    assert (tmp_path / "tiny.png").stat().st_size > 0
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["tiny.json", "tiny.png"]
+
+
+def test_variant_keys_are_short_and_the_default_folders_are_the_studies() -> None:
+    """A variant's file name is its ``--key`` or a short digest of its overrides, never the
+    overrides spelt out; every script writes to ``benchmarks/results/<its name>`` by default."""
+    common = _load("common")
+    overrides = {"actor_layers": 2, "policy_features": "full", "imag_horizon": 3}
+    assert common.variant_key({}, None, "RepeatPrevious-Easy-v0") == "RepeatPrevious-Easy-v0"
+    key = common.variant_key(overrides, None, "xor10")
+    assert key.startswith("xor10-") and len(key) == len("xor10-") + 6
+    assert key == common.variant_key(dict(reversed(overrides.items())), None, "xor10")
+    assert common.variant_key(overrides, "A", "xor10") == "A"
+    for bad in ("", "../x", "a/b", ".hidden"):
+        with pytest.raises(ValueError):
+            common.variant_key(overrides, bad, "xor10")
+    assert common.study_dir("soak") == ROOT / "benchmarks" / "results" / "soak"
