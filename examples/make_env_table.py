@@ -1,4 +1,4 @@
-"""Print the README's table of bundled environments, generated from the registry.
+"""Print the table of bundled environments (docs/environments.md), generated from the registry.
 
 Usage::
 
@@ -8,7 +8,8 @@ Spaces come from building every registered id; episode lengths from a few seeded
 random actions (a fixed length where every episode had it, else the cap: the step at which
 episodes are truncated, or the env's ``max_episode_length``). Return ranges and what each family
 tests are written out below (from the env docstrings); the script fails if a registered family
-has no entry, so a new family cannot be left out of the README.
+has no entry, so a new family cannot be left out of the docs. ``python tools/generated.py``
+writes the table into docs/environments.md; a test fails when it is stale.
 """
 
 from __future__ import annotations

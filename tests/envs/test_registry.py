@@ -15,7 +15,6 @@ import re
 import subprocess
 import sys
 import warnings
-from pathlib import Path
 from typing import Any
 
 import gymnasium as gym
@@ -453,16 +452,5 @@ def test_popgym_modules_cover_every_family() -> None:
         importlib.import_module(module)
 
 
-def test_readme_table_is_up_to_date() -> None:
-    """README.md holds the table ``examples/make_env_table.py`` prints from the registry."""
-    repo = Path(__file__).resolve().parents[2]
-    script = repo / "examples" / "make_env_table.py"
-    spec = importlib.util.spec_from_file_location("make_env_table", script)
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore")
-        table = module.make_table()
-    readme = (repo / "README.md").read_text(encoding="utf-8")
-    assert table in readme, "regenerate the table: python examples/make_env_table.py"
+# The environments table in docs/environments.md is checked against the registry by
+# tests/test_generated_docs.py (tools/generated.py, shared with the README's status table).

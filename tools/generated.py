@@ -1,0 +1,254 @@
+"""The generated parts of README.md and the docs, and the check that they are current.
+
+    python tools/generated.py           # rewrite every block from its source
+    python tools/generated.py --check   # exit 1, naming each stale block
+
+A block is the text between the lines ``<!-- NAME:start -->`` and ``<!-- NAME:end -->`` of a
+file. :data:`BLOCKS` lists each block with the function that writes it: the README's "what
+works, on what hardware" table from the committed results in ``benchmarks/results/``, and the
+environments table of ``docs/environments.md`` from the registry
+(``examples/make_env_table.py``). The tests call :func:`stale_blocks`, so a block that no longer
+matches its source fails them.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib.util
+import json
+import re
+import sys
+import warnings
+from collections.abc import Callable
+from pathlib import Path
+from typing import Any
+
+ROOT = Path(__file__).resolve().parents[1]
+RESULTS = ROOT / "benchmarks" / "results"
+
+
+def _block_pattern(name: str) -> re.Pattern[str]:
+    return re.compile(
+        rf"(<!-- {re.escape(name)}:start -->\n)(.*?)(<!-- {re.escape(name)}:end -->)", re.S
+    )
+
+
+def read_block(text: str, name: str) -> str:
+    """The content of block ``name`` in ``text`` (without its marker lines)."""
+    match = _block_pattern(name).search(text)
+    if match is None:
+        raise KeyError(f"no <!-- {name}:start --> ... <!-- {name}:end --> block")
+    return match.group(2)
+
+
+def replace_block(text: str, name: str, content: str) -> str:
+    """``text`` with block ``name``'s content replaced by ``content``."""
+    read_block(text, name)  # raises if the markers are missing
+    body = content.rstrip("\n") + "\n"
+    return _block_pattern(name).sub(lambda m: m.group(1) + body + m.group(3), text, count=1)
+
+
+# ----------------------------------------------------------------------------- the env table
+
+
+def env_table() -> str:
+    """The bundled environments table, built from the registry by examples/make_env_table.py."""
+    script = ROOT / "examples" / "make_env_table.py"
+    spec = importlib.util.spec_from_file_location("make_env_table", script)
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        return module.make_table()
+
+
+# ------------------------------------------------------------------- the "what works" table
+
+
+def _load(rel: str) -> dict[str, Any]:
+    return json.loads((RESULTS / rel).read_text(encoding="utf-8"))
+
+
+def _hardware(machine: dict[str, Any]) -> str:
+    if machine.get("backend", "cpu") == "cpu":
+        return f"{machine.get('cpu_count', '?')}-core CPU"
+    return str(machine.get("device_kind") or machine.get("backend"))
+
+
+def _solved(records: list[dict[str, Any]], agent: str, task: str) -> tuple[int, int]:
+    runs = [r for r in records if r["agent"] == agent and r["task"] == task]
+    return sum(bool(r["success"]) for r in runs), len(runs)
+
+
+def _memory_rows() -> list[list[str]]:
+    data = _load("memory/memory.json")
+    records, hw = data["records"], _hardware(data["machine"])
+    tasks = sorted({r["task"] for r in records}, key=lambda t: int(t.split("-")[-1]))
+    steps = max(r["env_steps"] for r in records)
+    rows = []
+    for task in tasks:
+        cells = []
+        for agent, label in (("r2i", "R2I"), ("dreamerv3-gru", "GRU"), ("recurrent-ppo", "PPO")):
+            won, runs = _solved(records, agent, task)
+            cells.append(f"{label} {won}/{runs}")
+        rows.append([task, hw, "seeds solved: " + ", ".join(cells), f"{steps:,}", "memory"])
+    return rows
+
+
+def _long_memory_rows() -> list[list[str]]:
+    data = _load("long_memory/long_memory.json")
+    records, hw, targets = data["records"], _hardware(data["machine"]), data["targets"]
+    names = {"r2i": "R2I", "dreamerv3-gru": "GRU", "r2i-paper-loss": "paper-loss R2I"}
+    rows = []
+    for task in dict.fromkeys(r["task"] for r in records):
+        runs = [r for r in records if r["task"] == task]
+        steps = "/".join(sorted({f"{r['env_steps']:,}" for r in runs}))
+        cells = []
+        for agent, label in names.items():
+            mine = [r for r in runs if r["agent"] == agent]
+            if not mine:
+                continue
+            if mine[0].get("success") is not None:
+                won = sum(r["success"] >= targets[task] for r in mine)
+                cells.append(f"{label} {won}/{len(mine)}")
+            else:
+                returns = ", ".join(f"{r['final_return']:.2f}" for r in mine)
+                cells.append(f"{label} return {returns}")
+        what = "seeds solved: " if runs[0].get("success") is not None else ""
+        target = f" (target {targets[task]})" if task in targets else ""
+        rows.append([task, hw, what + ", ".join(cells) + target, steps, "long_memory"])
+    return rows
+
+
+def _core_curve_row() -> list[str]:
+    data = _load("core_curve/A.json")
+    last = data["curve"][-1]
+    task = data["env_id"].split("/")[-1].removesuffix("-v0")
+    result = f"R2I mean return {last['mean_return']:.2f} (target 0.9; 1 seed)"
+    return [task, _hardware(data["machine"]), result, f"{last['env_steps']:,}", "core_curve"]
+
+
+def _dmc_row() -> list[str]:
+    data = _load("dmc_learning/dmc_learning.json")
+    curve = ", ".join(f"{c['return']:.0f}" for c in data["curve"])
+    steps = "/".join(f"{c['agent_steps']:,}" for c in data["curve"])
+    result = f"R2I return {curve} (random actions: about 13)"
+    return ["DMC cartpole-swingup", "2-core CPU", result, steps, "dmc_learning"]
+
+
+def _speed_rows() -> list[list[str]]:
+    rows = []
+    for rel in ("speed/speed.json", "speed/gpu/speed.json"):
+        if not (RESULTS / rel).exists():
+            continue
+        data = _load(rel)
+        ratio = next(r for r in data["ratios"] if r["setting"] == "popgym512")
+        train = {
+            r["sequence_model"]: r["train_step_ms"] / 1000
+            for r in data["records"]
+            if r["setting"] == "popgym512" and r.get("scan", "parallel") == "parallel"
+            and r.get("train_step_ms")
+        }  # fmt: skip
+        result = (
+            f"train step {train['s3m']:.1f} s (GRU {train['gru']:.1f} s); world-model step "
+            f"{ratio['gru_over_s3m_wm']:.1f}x the GRU's speed"
+        )
+        rows.append(
+            ["POPGym sizes, 4 x 1024 batch", _hardware(data["machine"]), result, "-", "speed"]
+        )
+    return rows
+
+
+def _soak_row() -> list[str]:
+    data = _load("soak/soak.json")
+    growth = " / ".join(f"{g['growth']:.1%}" for g in data["growth"])
+    checks = data["load_checks"]
+    result = (
+        f"RSS growth {growth} (target <= {data['growth_target']:.0%}); "
+        f"{sum(map(bool, checks))}/{len(checks)} save/load checks equal; SIGKILL and resume"
+    )
+    return [
+        "100k-step soak",
+        _hardware(data["machine"]),
+        result,
+        f"{data['final_env_steps']:,}",
+        "soak",
+    ]
+
+
+# Studies whose committed runs predate the cpu preset's current actor-critic (core_curve's A).
+EARLIER_PRESET = {"memory", "dmc_learning", "popgym"}
+
+
+def status_table() -> str:
+    """The README's "what works, on what hardware" table, from the committed results."""
+    rows = [*_memory_rows(), *_long_memory_rows(), _core_curve_row(), _dmc_row(),
+            *_speed_rows(), _soak_row()]  # fmt: skip
+    if not (RESULTS / "speed" / "gpu").exists():
+        rows.append(["anything", "GPU", "not measured: no GPU run is committed", "-", "-"])
+    for row in rows:
+        if row[-1] in EARLIER_PRESET:
+            row[2] += " \\*"
+    lines = [
+        "| task | hardware | result (cpu preset unless named) | env steps | results |",
+        "|---|---|---|---|---|",
+    ]
+    for task, hw, result, steps, study in rows:
+        link = f"[{study}](benchmarks/results/{study}/README.md)" if study != "-" else "-"
+        lines.append(f"| {task} | {hw} | {result} | {steps} | {link} |")
+    lines += ["", "\\* measured with the cpu preset's earlier actor-critic (see the study)."]
+    return "\n".join(lines)
+
+
+# ------------------------------------------------------------------------------ the blocks
+
+BLOCKS: list[tuple[str, str, Callable[[], str]]] = [
+    ("README.md", "status", status_table),
+    ("docs/environments.md", "envs", env_table),
+]
+"""(file relative to the repository root, block name, the function that writes its content)."""
+
+
+def stale_blocks(only: str | None = None) -> list[str]:
+    """``"file: block"`` for each block (or only the block named ``only``) that differs from
+    what its function writes now."""
+    stale = []
+    for rel, name, make in BLOCKS:
+        if only is not None and name != only:
+            continue
+        text = (ROOT / rel).read_text(encoding="utf-8")
+        if read_block(text, name).rstrip("\n") != make().rstrip("\n"):
+            stale.append(f"{rel}: {name}")
+    return stale
+
+
+def write_blocks() -> list[str]:
+    """Rewrite every block; return the ones that changed."""
+    changed = []
+    for rel, name, make in BLOCKS:
+        path = ROOT / rel
+        text = path.read_text(encoding="utf-8")
+        new = replace_block(text, name, make())
+        if new != text:
+            path.write_text(new, encoding="utf-8")
+            changed.append(f"{rel}: {name}")
+    return changed
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--check", action="store_true", help="only report stale blocks")
+    args = parser.parse_args(argv)
+    if args.check:
+        stale = stale_blocks()
+        for block in stale:
+            print(f"stale: {block} (run python tools/generated.py)", file=sys.stderr)
+        return 1 if stale else 0
+    for block in write_blocks():
+        print(f"rewrote {block}")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
