@@ -23,6 +23,7 @@ Everything SB3 tooling reads (``num_timesteps``, ``ep_info_buffer``, ``get_env``
 from __future__ import annotations
 
 import contextlib
+import os
 import sys
 import time
 import warnings
@@ -39,7 +40,7 @@ from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.utils import is_vectorized_observation, safe_mean
 from stable_baselines3.common.utils import set_random_seed as sb3_set_random_seed
 
-from r2i_agent import budget
+from r2i_agent import budget, distributed
 from r2i_agent.agent import TrainState
 from r2i_agent.checks import check_observations
 from r2i_agent.config import R2IConfig
@@ -125,6 +126,10 @@ class R2I(ConstructionMixin, PersistenceMixin, BaseAlgorithm):
         ``rollout/ep_len_mean``.
     :param monitor_wrapper: wrap envs in ``Monitor`` / ``VecMonitor`` for episode statistics
         (env ids are always ``Monitor``-wrapped, as ``make_vec_env`` does).
+    :param devices: data parallel over ``N`` local devices or ``"all"`` (of every process):
+        batches sharded, parameters replicated (:mod:`r2i_agent.distributed`).
+    :param replay_dir: keep the replay in chunked files there, not in RAM (locked, crash safe;
+        ``R2I.load(..., replay_dir=...)`` resumes it; :mod:`r2i_agent.replay_disk`).
     :param _init_setup_model: build the networks now (SB3's ``load`` passes ``False``).
     :param config_overrides: any :class:`~r2i_agent.config.R2IConfig` field by name, e.g.
         ``train_ratio`` (replayed steps per env step), ``batch_size`` (sequences per batch),
@@ -160,13 +165,18 @@ class R2I(ConstructionMixin, PersistenceMixin, BaseAlgorithm):
         policy_kwargs: dict[str, Any] | None = None,
         stats_window_size: int = 100,
         monitor_wrapper: bool = True,
+        devices: int | str | None = None,
+        replay_dir: str | os.PathLike[str] | None = None,
         _init_setup_model: bool = True,
         **config_overrides: Any,
     ) -> None:
         _check_face_arguments(seed, verbose, preset, stats_window_size, tensorboard_log)
         _check_device_request(device)
+        distributed.initialize_from_env()  # several hosts: R2I_COORDINATOR_ADDRESS etc.
         policy, env = self._split_policy_env(policy, env)
-        venv = self._make_venv(env, n_envs, seed, verbose, monitor_wrapper)
+        # Each process of a multi-host run steps its own envs.
+        env_seed = None if seed is None else distributed.process_seed(seed)
+        venv = self._make_venv(env, n_envs, env_seed, verbose, monitor_wrapper)
         policy_class = self._resolve_policy(policy, venv)
         config = self._build_config(preset, venv, policy_kwargs, config_overrides)
         super().__init__(
@@ -188,6 +198,9 @@ class R2I(ConstructionMixin, PersistenceMixin, BaseAlgorithm):
         self._r2i_format = SAVE_FORMAT
         self._config_data = config.to_dict()
         self._device_request = str(device)
+        self._devices_request = devices
+        self._replay_dir = None if replay_dir is None else os.fspath(replay_dir)
+        self._parallel: distributed.DataParallel | None = None
         self._learner: _FaceLearner | None = None
         if _init_setup_model:
             self._setup_model()
@@ -235,7 +248,7 @@ class R2I(ConstructionMixin, PersistenceMixin, BaseAlgorithm):
         self.action_space.seed(seed)
         if self.env is not None:
             try:
-                self.env.seed(seed)
+                self.env.seed(distributed.process_seed(seed))
             except AttributeError:
                 # SuperSuit's ConcatVecEnv has no seed(); seed the sub-envs when creating them.
                 if self.verbose >= 1:

@@ -13,6 +13,7 @@ JAX device and keep one :class:`~r2i_agent.agent.Agent` per config and spaces.
 from __future__ import annotations
 
 import os
+import warnings
 from typing import Any
 
 import gymnasium as gym
@@ -28,10 +29,11 @@ from stable_baselines3.common.type_aliases import GymEnv
 from stable_baselines3.common.vec_env import VecEnv, VecMonitor, is_vecenv_wrapped
 from stable_baselines3.common.vec_env import unwrap_vec_normalize as sb3_unwrap_vec_normalize
 
-from r2i_agent import budget
+from r2i_agent import budget, distributed
 from r2i_agent.agent import Agent
 from r2i_agent.config import PRESETS, R2IConfig, field_names, get_preset
 from r2i_agent.envs import resolve_env_id
+from r2i_agent.replay import SequenceReplay
 from r2i_agent.runtime import enable_compilation_cache
 from r2i_agent.spaces import action_spec, obs_spec
 from r2i_agent.train import Learner
@@ -59,6 +61,8 @@ _OWN_KWARGS = (
     "policy_kwargs",
     "stats_window_size",
     "monitor_wrapper",
+    "devices",
+    "replay_dir",
 )
 
 _cpu_note_shown = False
@@ -98,9 +102,13 @@ for _alias in (R2IPolicy, MlpPolicy, CnnPolicy, MultiInputPolicy):
 del _alias
 
 
-def default_preset(observation_space: spaces.Space, action_space: spaces.Space) -> str:
+def default_preset(
+    observation_space: spaces.Space, action_space: spaces.Space, suite: str | None = None
+) -> str:
     """The paper preset used when no ``preset`` is given.
 
+    * ``"bsuite"`` for an env whose metadata declares ``"r2i_suite": "bsuite"`` (the bundled
+      BSuite ports; pass it as ``suite``): Small Memory sizes with the output-state policy;
     * ``"small"`` when the actions are continuous (a ``Box``): continuous control, where the
       paper uses its Small configuration (DMC);
     * otherwise ``"medium-memory"`` when any observation entry is a uint8 image (Memory Maze);
@@ -110,8 +118,11 @@ def default_preset(observation_space: spaces.Space, action_space: spaces.Space) 
 
     :param observation_space: the (wrapped) observation space.
     :param action_space: the action space.
+    :param suite: the env's ``metadata["r2i_suite"]``, if any.
     :return: a key of :data:`r2i_agent.config.PRESETS`.
     """
+    if suite in PRESETS:
+        return suite
     if isinstance(action_space, spaces.Box):
         return "small"
     if obs_spec(observation_space).image_keys:
@@ -176,9 +187,21 @@ class _NoEnv:
 
 
 class _FaceLearner(Learner):
-    """The core ``Learner`` plus one face concern: a loaded replay buffer counts as prefill."""
+    """The core ``Learner`` plus the face's concerns: a loaded replay buffer counts as
+    prefill, and the replay may live on disk (``replay_dir``) and be seeded per process."""
 
     replay_records_loaded = 0
+
+    def __init__(
+        self, *args: Any, replay_dir: str | None = None, replay_seed: int = 0, **kwargs: Any
+    ) -> None:
+        super().__init__(*args, **kwargs)
+        if replay_dir is not None or replay_seed != self.replay.seed:
+            # The in-RAM replay super() made has allocated nothing yet.
+            config = self.config
+            self.replay = SequenceReplay(
+                config.buffer_size, self.n_envs, seed=replay_seed, directory=replay_dir
+            )
 
     @property
     def prefilling(self) -> bool:
@@ -202,6 +225,16 @@ def _declared_render_modes(env_id: str) -> list[str]:
         return list(getattr(creator, "metadata", {}).get("render_modes", []))
     except Exception:  # an entry point we cannot inspect: make the env without render_mode
         return []
+
+
+def _declared_suite(venv: VecEnv) -> str | None:
+    """The first env's ``metadata["r2i_suite"]`` (the bundled BSuite ports declare one)."""
+    try:
+        metadata = venv.get_attr("metadata", [0])[0]
+    except Exception:  # an env without metadata, or a VecEnv that cannot reach it
+        return None
+    suite = metadata.get("r2i_suite") if isinstance(metadata, dict) else None
+    return suite if isinstance(suite, str) else None
 
 
 def _make_env_fn(env_id: str) -> Any:
@@ -263,6 +296,36 @@ def _check_face_arguments(
 
 def _is_int(value: Any) -> bool:
     return isinstance(value, int | np.integer) and not isinstance(value, bool)
+
+
+def _available_memory() -> int | None:
+    """Bytes of memory available to a new allocation (``MemAvailable``), where known."""
+    try:
+        with open("/proc/meminfo") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        return os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # pragma: no cover - no sysconf
+        return None
+
+
+def _warn_if_replay_too_big(buffer_size: int, record_bytes: int) -> bool:
+    """Warn when an in-RAM replay of ``buffer_size`` records would not fit in memory."""
+    need, have = buffer_size * record_bytes, _available_memory()
+    if have is None or need <= have:
+        return False
+    warnings.warn(
+        f"The in-RAM replay of buffer_size={buffer_size:,} records of {record_bytes:,} bytes "
+        f"needs {need / 2**30:.1f} GiB once full, more than the {have / 2**30:.1f} GiB of memory "
+        "available. Keep it on disk with R2I(..., replay_dir=PATH), or lower buffer_size.",
+        UserWarning,
+        stacklevel=4,
+    )
+    return True
 
 
 def _jax_device(request: str) -> jax.Device:
@@ -423,7 +486,9 @@ class ConstructionMixin:
             if venv is None:
                 preset = "small-memory"
             else:
-                preset = default_preset(venv.observation_space, venv.action_space)
+                preset = default_preset(
+                    venv.observation_space, venv.action_space, _declared_suite(venv)
+                )
         elif preset not in PRESETS:
             raise ValueError(f"Unknown preset {preset!r}. Available presets: {', '.join(PRESETS)}.")
         config = get_preset(preset).override(**overrides)
@@ -454,6 +519,12 @@ class ConstructionMixin:
             )
         return venv
 
+    def _put_state(self, tree: Any) -> Any:
+        """A train-state (sub)tree placed as the model trains: on its device, or replicated."""
+        if self._parallel is not None:
+            return self._parallel.replicate(tree)
+        return jax.device_put(tree, self._jax_device)
+
     def _setup_model(self, initialise: bool = True) -> None:
         """Build (or fetch the shared) agent, the train state and the core ``Learner``.
 
@@ -476,6 +547,18 @@ class ConstructionMixin:
             print(f"R2I runs JAX on {self._jax_device}.")
             cpu_preset_note(self.preset, self._jax_device)
         agent, init = _shared_agent(config, self.observation_space, self.action_space)
+        devices = distributed.resolve_devices(self._devices_request)
+        self._parallel = None if devices is None else distributed.DataParallel(devices)
+        if self._parallel is not None:
+            self._parallel.check_batch_size(config.batch_size)
+            if jax.process_count() > 1 and self.seed is None:
+                raise ValueError(
+                    "R2I on several processes needs the same seed=<int> in each, so that all "
+                    "of them start from the same parameters."
+                )
+            agent = distributed.ShardedAgent(agent, self._parallel)
+            if self.verbose >= 1:
+                print(f"R2I trains data parallel over {self._parallel.size} devices.")
         self._agent = agent
         seed = self.seed if self.seed is not None else int(np.random.SeedSequence().entropy % 2**31)
         # The same key derivation as Learner's, so ``init_key`` is the one it would use.
@@ -486,11 +569,20 @@ class ConstructionMixin:
             state = jax.tree.map(
                 lambda s: np.zeros(s.shape, s.dtype), jax.eval_shape(init, init_key)
             )
-        state = jax.device_put(state, self._jax_device)
+        state = self._put_state(state)
         venv = self.env
         if venv is None:
             venv = _NoEnv(n_envs, self.observation_space, self.action_space)
-        self._learner = _FaceLearner(config, venv, seed=seed, agent=agent, state=state)  # type: ignore[arg-type]
+        replay_dir = self._replay_dir
+        if replay_dir is None:
+            record = sum(int(v.nbytes) for v in agent.dummy_batch(1, 1).values())
+            _warn_if_replay_too_big(config.buffer_size, record)
+        self._learner = _FaceLearner(
+            config, venv, seed=seed, agent=agent, state=state,  # type: ignore[arg-type]
+            replay_dir=replay_dir, replay_seed=distributed.process_seed(seed),
+        )  # fmt: skip
+        if len(self._learner.replay):  # a replay_dir that holds a replay: resume it
+            self._adopt_replay(self._learner.replay, repr(self._learner.replay.directory))
         self._predict_key = jax.random.fold_in(jax.random.key(seed), 1)
         self._deterministic_key = jax.random.key(0)
         self._carry_template = agent.initial_carry(1)

@@ -248,6 +248,9 @@ class PersistenceMixin:
             "_agent",
             "_jax_device",
             "_device_request",
+            "_devices_request",
+            "_replay_dir",
+            "_parallel",
             "_predict_key",
             "_deterministic_key",
             "_carry_template",
@@ -285,7 +288,7 @@ class PersistenceMixin:
     def _set_group_trees(self, trees: Mapping[str, Any]) -> None:
         """Replace whole parameter groups (numpy pytrees shaped like ``_group_tree``'s)."""
         learner = self.learner
-        put = lambda tree: jax.device_put(tree, self._jax_device)  # noqa: E731
+        put = self._put_state
         changes: dict[str, Any] = {}
         for name, tree in trees.items():
             if name in _PARAM_FIELDS:
@@ -339,6 +342,8 @@ class PersistenceMixin:
             if target.suffix == "":
                 target = target.with_name(target.name + ".zip")
             target.parent.mkdir(parents=True, exist_ok=True)
+            if self._learner is not None:
+                self._learner.replay.flush()  # a replay_dir then resumes exactly with the model
             save = super().save
             atomic_write(target, lambda f: save(f, exclude=exclude, include=include))
         finally:
@@ -396,6 +401,8 @@ class PersistenceMixin:
         print_system_info: bool = False,
         force_reset: bool = True,
         allow_pickle: bool = False,
+        devices: int | str | None = None,
+        replay_dir: str | os.PathLike[str] | None = None,
         **kwargs: Any,
     ) -> SelfR2I:
         """Load a model written by :meth:`save` (SB3's ``load`` semantics, clearer errors).
@@ -418,6 +425,10 @@ class PersistenceMixin:
             entries are read by :mod:`r2i_agent.safe_pickle`, which resolves only the spaces,
             arrays, deques and policy aliases R2I writes and refuses anything else unrun
             (ignored with a ``UserWarning``; a refused space is an error).
+        :param devices: train data parallel over this many devices (see the constructor).
+        :param replay_dir: keep the replay on disk in this folder; a folder that holds the
+            replay of an earlier run (``R2I(..., replay_dir=...)``) is resumed, and counts as
+            the prefill, as :meth:`load_replay_buffer` does.
         :param kwargs: attributes to change (e.g. ``verbose``, ``tensorboard_log``) and config
             fields that do not change the networks (e.g. ``train_ratio``, ``batch_size``).
         :raises ValueError: naming the file, for a missing member, a truncated, corrupt or
@@ -474,7 +485,10 @@ class PersistenceMixin:
         elif "env" in data:
             env = data["env"]
         policy = data.pop("policy_class", "auto")  # an alias (format 2) or the class
-        model = cls(policy=policy, env=env, device=device, _init_setup_model=False)
+        model = cls(
+            policy=policy, env=env, device=device, devices=devices, replay_dir=replay_dir,
+            _init_setup_model=False,
+        )  # fmt: skip
         model.__dict__.update(data)
         config_fields = field_names()
         config_updates = {k: v for k, v in kwargs.items() if k in config_fields}
@@ -494,17 +508,33 @@ class PersistenceMixin:
             model.set_parameters(params, exact_match=True)
         except ValueError as error:
             raise ValueError(f"Cannot load R2I model from {name}: {error}") from None
+        replay = model.learner.replay
+        if len(replay):  # a resumed replay_dir (after the file's counters were restored)
+            model._adopt_replay(replay, repr(replay.directory))
         return model
 
     def save_replay_buffer(self, path: str | os.PathLike[str]) -> None:
         """Save the replay buffer (``.pkl`` is appended when the path has no suffix).
 
         The file is ``SequenceReplay``'s own ``.npz`` archive (no pickle), written atomically;
-        it holds the streams, their flags and the sampling RNG state.
+        it holds the streams, their flags and the sampling RNG state. A replay kept on disk
+        (``replay_dir``) is not copied: it is flushed in place (with a ``UserWarning`` naming
+        its folder), and ``R2I.load(..., replay_dir=...)`` resumes it.
 
         :param path: where to write.
         """
-        self.learner.replay.save(_with_suffix(path, ".pkl"))
+        replay = self.learner.replay
+        if replay.directory is not None:
+            replay.flush()
+            warnings.warn(
+                f"This model's replay lives on disk in {replay.directory!r}; it was flushed "
+                f"there rather than copied to {os.fspath(path)!r}. Resume it with "
+                f"R2I.load(..., replay_dir={replay.directory!r}).",
+                UserWarning,
+                stacklevel=2,
+            )
+            return
+        replay.save(_with_suffix(path, ".pkl"))
 
     def load_replay_buffer(self, path: str | os.PathLike[str]) -> None:
         """Load a replay buffer written by :meth:`save_replay_buffer`.
@@ -520,24 +550,25 @@ class PersistenceMixin:
         file = _with_suffix(path, ".pkl")
         if not os.path.exists(file) and os.path.exists(path):
             file = os.fspath(path)
-        replay = SequenceReplay.load(file)
+        self._adopt_replay(SequenceReplay.load(file), repr(file))
+
+    def _adopt_replay(self, replay: SequenceReplay, source: str) -> None:
+        """Train on ``replay`` from now on (checked against the model); it counts as prefill."""
         learner = self.learner
         if replay.n_envs != self.n_envs:
             raise ValueError(
-                f"The replay buffer {file!r} holds {replay.n_envs} env streams but the model runs "
+                f"The replay buffer {source} holds {replay.n_envs} env streams but the model runs "
                 f"{self.n_envs} envs; load it into a model with n_envs={replay.n_envs}."
             )
-        expected = self._agent.dummy_batch(1, 1)
         if replay.keys:
-            # SequenceReplay has no public per-key layout; state_dict() would copy every array.
-            stored = replay._state(copy=False)["data"]
-            layout = {k: (v.shape[2:], v.dtype) for k, v in stored.items()}
-            want = {k: (v.shape[2:], v.dtype) for k, v in expected.items()}
-            if layout != want:
+            want = {k: (v.shape[2:], v.dtype) for k, v in self._agent.dummy_batch(1, 1).items()}
+            if replay.layout() != want:
                 raise ValueError(
-                    f"The replay buffer {file!r} was recorded with other spaces: its records "
-                    f"are {layout}, this model's are {want}."
+                    f"The replay buffer {source} was recorded with other spaces: its records "
+                    f"are {replay.layout()}, this model's are {want}."
                 )
+        if learner.replay is not replay:
+            learner.replay.close()
         learner.replay = replay
         learner.replay_records_loaded = len(replay)
         self._last_obs = None
