@@ -12,7 +12,7 @@ validation:
   unrecognized_links: warn
   anchors: warn
   nav:
-    omitted_files: warn
+    omitted_files: info  # a page missing from the nav is still built and its links checked
     not_found: warn
     absolute_links: warn
 
@@ -57,19 +57,7 @@ nav:
   - Model files: model-format.md
   - R2I and the paper: paper.md
   - Architecture: architecture.md
-  - Benchmarks:
+  - Benchmarks:  # tools/mkdocs_hooks.py adds every study's page after this one
       - benchmarks.md
-      - benchmarks/long_memory/README.md
-      - benchmarks/memory/README.md
-      - benchmarks/popgym/README.md
-      - benchmarks/core_curve/README.md
-      - benchmarks/memory_diagnosis/README.md
-      - benchmarks/xor_probe/README.md
-      - benchmarks/dmc_learning/README.md
-      - benchmarks/speed/README.md
-      - benchmarks/learn_profile/README.md
-      - benchmarks/construction/README.md
-      - benchmarks/env_throughput/README.md
-      - benchmarks/soak/README.md
   - API reference: api.md
   - Development: development.md

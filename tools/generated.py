@@ -5,10 +5,11 @@
 
 A block is the text between the lines ``<!-- NAME:start -->`` and ``<!-- NAME:end -->`` of a
 file. :data:`BLOCKS` lists each block with the function that writes it: the README's "what
-works, on what hardware" table from the committed results in ``benchmarks/results/``, and the
+works, on what hardware" table from the committed results in ``benchmarks/results/``, the
 environments table of ``docs/environments.md`` from the registry
-(``examples/make_env_table.py``). The tests call :func:`stale_blocks`, so a block that no longer
-matches its source fails them.
+(``examples/make_env_table.py``), and the index of the studies (benchmarks/README.md and
+docs/benchmarks.md) from the study folders' READMEs. The tests call :func:`stale_blocks`, so
+a block that no longer matches its source fails them.
 """
 
 from __future__ import annotations
@@ -201,11 +202,48 @@ def status_table() -> str:
     return "\n".join(lines)
 
 
+# ------------------------------------------------------------------------ the study index
+
+# The order of the study pages; a study not named here comes after these, alphabetically.
+STUDY_ORDER = [
+    "long_memory", "memory", "popgym", "core_curve", "memory_diagnosis", "xor_probe",
+    "dmc_learning", "speed", "learn_profile", "construction", "env_throughput", "soak",
+]  # fmt: skip
+
+
+def studies() -> list[str]:
+    """The study folders of benchmarks/results that have a README.md, in page order."""
+    found = [p.name for p in RESULTS.iterdir() if (p / "README.md").is_file()]
+    rank = {name: i for i, name in enumerate(STUDY_ORDER)}
+    return sorted(found, key=lambda name: (rank.get(name, len(rank)), name))
+
+
+def _study_title(study: str) -> str:
+    first = (RESULTS / study / "README.md").read_text(encoding="utf-8").splitlines()[0]
+    return first.removeprefix("# ").split(": ", 1)[-1]
+
+
+def studies_table(for_docs: bool = False) -> str:
+    """The index of the studies: benchmarks/README.md's (with the scripts) or the docs'."""
+    if for_docs:
+        lines = ["| study | what it measures |", "|---|---|"]
+        for s in studies():
+            lines.append(f"| [{s}](benchmarks/{s}/README.md) | {_study_title(s)} |")
+    else:
+        lines = ["| script | results | what it measures |", "|---|---|---|"]
+        for s in studies():
+            link = f"[`results/{s}/`](results/{s}/README.md)"
+            lines.append(f"| [`{s}.py`]({s}.py) | {link} | {_study_title(s)} |")
+    return "\n".join(lines)
+
+
 # ------------------------------------------------------------------------------ the blocks
 
 BLOCKS: list[tuple[str, str, Callable[[], str]]] = [
     ("README.md", "status", status_table),
     ("docs/environments.md", "envs", env_table),
+    ("benchmarks/README.md", "studies", studies_table),
+    ("docs/benchmarks.md", "studies", lambda: studies_table(for_docs=True)),
 ]
 """(file relative to the repository root, block name, the function that writes its content)."""
 

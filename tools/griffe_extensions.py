@@ -6,7 +6,8 @@ its folder and so does not see them; this loads both folders from source when ``
 loaded and attaches them under their installed names.
 
 :class:`SphinxRoles`: the docstrings cite code with Sphinx roles (``:mod:`x```, ``:func:`y```),
-which Markdown would print as written; this turns each into the code span ``x``.
+which Markdown would print as written; this turns each into the code span ``x``, and the
+``::`` that opens a reST literal block into ``:`` (Markdown shows the indented block as code).
 """
 
 from __future__ import annotations
@@ -38,9 +39,11 @@ class PackageDirs(griffe.Extension):
 
 
 ROLE = re.compile(r":(?:mod|func|class|meth|attr|data|obj|exc):`~?([^`]+)`")
+LITERAL = re.compile(r"(?<=\w)::$", re.M)
 
 
 class SphinxRoles(griffe.Extension):
     def on_instance(self, *, obj: griffe.Object, **kwargs: Any) -> None:
         if obj.docstring is not None:
-            obj.docstring.value = ROLE.sub(r"`\1`", obj.docstring.value)
+            text = ROLE.sub(r"`\1`", obj.docstring.value)
+            obj.docstring.value = LITERAL.sub(":", text)

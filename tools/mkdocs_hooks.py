@@ -2,7 +2,8 @@
 
 * Each study's ``benchmarks/results/<study>/README.md`` becomes the page
   ``benchmarks/<study>/README.md`` (served as ``benchmarks/<study>/``), and its plots (also
-  under ``history/``) go beside it, so the README's relative image links work unchanged.
+  under ``history/``) go beside it, so the README's relative image links work unchanged; the
+  "Benchmarks" section of the nav lists them all (``generated.studies()``).
 * ``<!-- readme:NAME -->`` on a docs page is replaced by the content of README.md's block
   ``NAME`` (``<!-- NAME:start -->`` ... ``<!-- NAME:end -->``): the status table, the presets.
   Links in it that point into ``benchmarks/results/<study>/`` are rewritten to the study pages.
@@ -25,6 +26,15 @@ import generated  # noqa: E402
 
 INCLUDE = re.compile(r"^<!-- readme:([\w-]+) -->$", re.M)  # on a line of its own
 RESULT_LINK = re.compile(r"\]\(benchmarks/results/([\w-]+)/README\.md\)")
+
+
+def on_config(config: Any) -> Any:
+    """The "Benchmarks" section of the nav: its index page, then every study's page."""
+    for item in config["nav"]:
+        if isinstance(item, dict) and "Benchmarks" in item:
+            pages = [f"benchmarks/{study}/README.md" for study in generated.studies()]
+            item["Benchmarks"] = ["benchmarks.md", *pages]
+    return config
 
 
 def on_files(files: Files, config: Any) -> Files:
