@@ -31,6 +31,7 @@ from collections.abc import Mapping
 from typing import Any, ClassVar, TypeVar
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 import torch as th
 from gymnasium import spaces
@@ -221,8 +222,9 @@ class R2I(ConstructionMixin, PersistenceMixin, BaseAlgorithm):
 
     @property
     def train_state(self) -> TrainState:
-        """The JAX train state: parameters, optimiser states, return normaliser, counters."""
-        return self.learner.state
+        """A copy of the JAX train state: parameters, optimiser states, return normaliser,
+        counters. A copy, because each train step donates (deletes) the live one."""
+        return jax.tree.map(jnp.copy, self.learner.state)
 
     @property
     def replay_buffer(self) -> SequenceReplay | None:
@@ -510,7 +512,8 @@ class R2I(ConstructionMixin, PersistenceMixin, BaseAlgorithm):
             key = self._deterministic_key
         else:
             self._predict_key, key = jax.random.split(self._predict_key)
-        params = (self.train_state.wm_params, self.train_state.actor_params)
+        state = self.learner.state
+        params = (state.wm_params, state.actor_params)
         new_carry, action = agent.policy_step(
             params, carry, obs, is_first, key, deterministic=bool(deterministic)
         )

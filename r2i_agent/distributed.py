@@ -24,6 +24,7 @@ On a CPU, JAX's gloo collectives carry the all-reduce.
 
 from __future__ import annotations
 
+import itertools
 import os
 from typing import Any
 
@@ -39,6 +40,7 @@ __all__ = [
     "DataParallel",
     "ShardedAgent",
     "initialize",
+    "barrier",
     "initialize_from_env",
     "process_seed",
     "resolve_devices",
@@ -48,6 +50,9 @@ ENV_COORDINATOR = "R2I_COORDINATOR_ADDRESS"
 ENV_NUM_PROCESSES = "R2I_NUM_PROCESSES"
 ENV_PROCESS_ID = "R2I_PROCESS_ID"
 _SEED_STRIDE = 1_000_003  # keeps the processes' env and replay seeds apart
+_BARRIERS = itertools.count()  # every process builds its models in the same order
+COMPILE_TIMEOUT_S = 3600.0
+"""How long the processes wait for each other to compile the train step."""
 
 
 def initialize(
@@ -87,6 +92,20 @@ def _env_int(name: str) -> int:
         raise ValueError(f"environment variable {name}={text!r} must be an integer") from None
 
 
+def barrier(name: str, timeout_s: float = COMPILE_TIMEOUT_S) -> None:
+    """Wait until every process has reached ``name`` (no-op in a single-process run).
+
+    It uses the coordination service's barrier, not a device collective, so a slow process
+    (compiling, say) may take up to ``timeout_s``; gloo gives a collective's first call only
+    30 s to find its peers. JAX's own checkpointing waits on this same barrier.
+    """
+    from jax._src import distributed as jax_distributed
+
+    client = jax_distributed.global_state.client
+    if client is not None and jax.process_count() > 1:
+        client.wait_at_barrier(name, int(timeout_s * 1000))
+
+
 def process_seed(seed: int) -> int:
     """The seed of this process's envs and replay: ``seed`` itself in process 0."""
     return seed + _SEED_STRIDE * jax.process_index()
@@ -99,14 +118,18 @@ def resolve_devices(devices: int | str | None) -> list[jax.Device] | None:
     ``"all"``: every device of every process. With several processes only ``"all"`` (or the
     local device count) is accepted: each process brings all of its devices.
     """
+    if devices is None:
+        return None
+    if devices != "all" and (
+        isinstance(devices, bool) or not isinstance(devices, int | np.integer) or devices < 1
+    ):
+        raise ValueError(f"devices must be None, a positive int or 'all', got {devices!r}.")
     processes = jax.process_count()
     local = jax.local_devices()
-    if devices is None or (devices == 1 and processes == 1):
-        return None
     if devices == "all":
         return None if len(jax.devices()) == 1 else list(jax.devices())
-    if isinstance(devices, bool) or not isinstance(devices, int | np.integer) or devices < 1:
-        raise ValueError(f"devices must be None, a positive int or 'all', got {devices!r}.")
+    if devices == 1 and processes == 1:
+        return None
     if processes > 1:
         if devices != len(local):
             raise ValueError(
@@ -182,6 +205,7 @@ class ShardedAgent:
             out_shardings=(repl, repl),
         )
         self._acting: tuple[Any, Any] = (None, None)
+        self._compiled: Any = None
 
     def __getattr__(self, name: str) -> Any:
         return getattr(self._agent, name)
@@ -189,7 +213,14 @@ class ShardedAgent:
     def train_step(self, state: Any, batch: dict[str, np.ndarray], key: jax.Array) -> Any:
         """One data parallel train step; ``state`` is donated, as ``Agent.train_step``'s."""
         key = self.parallel.replicate(key)
-        return self._train_step(state, self.parallel.shard_batch(batch), key)
+        batch = self.parallel.shard_batch(batch)
+        if jax.process_count() == 1:
+            return self._train_step(state, batch, key)
+        if self._compiled is None:
+            # Compile in every process first: the step's first all-reduce must find its peers.
+            self._compiled = self._train_step.lower(state, batch, key).compile()
+            barrier(f"r2i-train-step-compiled-{next(_BARRIERS)}")
+        return self._compiled(state, batch, key)
 
     def policy_step(self, params: Any, *args: Any, **kwargs: Any) -> Any:
         """``Agent.policy_step`` on this process's first copy of ``params``."""

@@ -221,3 +221,52 @@ def test_disk_replay_benchmark_quick(tmp_path):
     assert result["verdict"]["disk_within_1.1x_raw"] and result["verdict"]["peak_rss_under_2GB"]
     assert result["disk_sample"]["windows_per_s"] > 0 and result["ram_sample"]["batches"] > 0
     assert sorted(os.listdir(tmp_path)) == ["disk_replay.json", "disk_replay.png"]
+
+
+# --------------------------------------------------------------------------- the R2I face
+
+TINY = dict(units=16, encoder_units=16, head_units=16, actor_units=16, state_size=8)
+
+
+def test_r2i_replay_dir_is_resumed_by_load(tmp_path):
+    import jax
+    from stable_baselines3.common.env_util import make_vec_env
+
+    from r2i_agent import R2I
+
+    kw = dict(preset="cpu", seed=0, batch_size=4, batch_length=16, train_ratio=16,
+              learning_starts=128, **TINY)  # fmt: skip
+    model = R2I("MemoryLength-10", replay_dir=tmp_path / "replay", **kw)
+    assert model.replay_buffer.directory == str(tmp_path / "replay")
+    model.learn(200)
+    stored = len(model.replay_buffer)
+    assert stored >= 200 and model.train_state.updates > 0
+    model.save(tmp_path / "model")  # flushes the replay: the folder matches the model
+    expected = model.replay_buffer.sample(8, 16, rng=np.random.default_rng(0))
+    with pytest.warns(UserWarning, match="lives on disk"):
+        model.save_replay_buffer(tmp_path / "copy")
+    assert not (tmp_path / "copy.pkl").exists()
+    env = make_vec_env("r2i/MemoryLength-10-v0", n_envs=1)
+    with pytest.raises(ReplayDirectoryLocked, match="in use"):
+        R2I.load(tmp_path / "model", env=env, replay_dir=tmp_path / "replay")
+    model.replay_buffer.close()
+    loaded = R2I.load(tmp_path / "model", env=env, replay_dir=tmp_path / "replay")
+    replay = loaded.replay_buffer
+    assert len(replay) == stored and loaded.learner.replay_records_loaded == stored
+    assert not loaded.learner.prefilling
+    _assert_same(expected, replay.sample(8, 16, rng=np.random.default_rng(0)))
+    snapshot = loaded.train_state  # a copy: the train steps below donate the live state
+    before = jax.tree.map(np.array, snapshot)
+    loaded.learn(50, reset_num_timesteps=False)
+    assert len(replay) > stored and loaded.train_state.updates > snapshot.updates
+    jax.tree.map(np.testing.assert_array_equal, jax.tree.map(np.asarray, snapshot), before)
+    replay.close()
+
+
+def test_a_replay_too_big_for_memory_warns(monkeypatch):
+    from r2i_agent import construction
+
+    monkeypatch.setattr(construction, "_available_memory", lambda: 2**30)
+    with pytest.warns(UserWarning, match=r"needs 11\.5 GiB.*replay_dir=PATH"):
+        assert construction._warn_if_replay_too_big(1_000_000, 12_345)
+    assert not construction._warn_if_replay_too_big(1000, 12_345)
