@@ -2,7 +2,7 @@
 
 One command::
 
-    python benchmarks/speed.py [--quick | --gpu] [--out benchmarks/results/speed]
+    python benchmarks/speed.py [--quick | --gpu | --cpu] [--baseline REV] [--out DIR]
 
 For every (setting, batch shape) it builds three agents, ``s3m`` (parallel scan), ``gru`` and
 ``s3m`` with ``scan="sequential"``, compiles their functions, then times them *interleaved*
@@ -21,18 +21,36 @@ steady-state median (0 when the first call was not slower). FLOPs come from XLA'
 alone, costed and added ``length - 1`` more times (recursively for nested scans). Peak memory
 is XLA's ``memory_analysis()`` of each compiled function (arguments + outputs + temporaries -
 aliased), not a process RSS.
+
+``--baseline REV`` also times another commit's train step in the same run: the revision is
+checked out into a temporary folder (``git archive``) and installed apart (``pip install
+--no-deps --target``); for every (setting, batch shape) of the plan one worker process per
+version (this tree's and REV's, each importing its own ``r2i_agent``) builds the setting's
+agent through that version's ``R2I(env, preset=..., **overrides)``, compiles its train step on
+one random batch and then times ``--calls`` steps per repeat, the two workers taking turns
+(ABBA order), so the ``baseline_over_current`` ratios come from one run. A setting the old
+version cannot build (an unknown config field) is recorded as ``unsupported`` with its error.
+``benchmarks/throughput.py`` uses the same machinery (:func:`installed_revision`,
+:class:`Worker`, :func:`compare_versions`) for ``learn()``'s env steps per second.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
+import importlib
 import json
 import os
 import pathlib
 import resource
 import statistics
+import subprocess
 import sys
+import tarfile
+import tempfile
 import time
+import traceback
+from collections.abc import Callable, Iterator
 from typing import Any
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
@@ -43,7 +61,16 @@ import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import optax  # noqa: E402
-from common import machine_info, print_report, pyplot, save_figure, study_dir  # noqa: E402
+from common import (  # noqa: E402
+    code_version,
+    load_average,
+    machine_info,
+    print_report,
+    pyplot,
+    save_figure,
+    study_dir,
+    write_json,
+)
 from jax.extend import core as jcore  # noqa: E402
 
 import r2i_agent  # noqa: E402,F401  (registers the r2i/ envs)
@@ -53,7 +80,7 @@ from r2i_agent.world_model import world_model_loss  # noqa: E402
 
 ENV_ID = "r2i/RepeatPrevious-Easy-v0"
 
-# Sizes: config field overrides on the "small-memory" preset.
+# Sizes: config field overrides on the "small-memory" preset (on PRESETS[setting] where named).
 SIZES: dict[str, dict[str, Any]] = {
     # The issue's anchor: the reference's POPGym config shrunk to width 256.
     "width256": dict(
@@ -65,6 +92,8 @@ SIZES: dict[str, dict[str, Any]] = {
         units=512, deter=1024, state_size=128, n_layers=3, encoder_units=512, head_units=512,
         actor_units=512, policy_features="hidden", imag_horizon=15,
     ),
+    # The "cpu" preset as it is (its sizes; the batch shapes come from the plan).
+    "cpu": {},
     # For the test only.
     "tiny": dict(
         units=16, deter=16, state_size=8, n_layers=1, n_blocks=1, stoch=4, classes=4,
@@ -73,15 +102,26 @@ SIZES: dict[str, dict[str, Any]] = {
     ),
 }  # fmt: skip
 
+PRESETS = {"cpu": "cpu"}  # the preset each setting overrides, when not "small-memory"
+
+
+def setting_preset(setting: str) -> str:
+    return PRESETS.get(setting, "small-memory")
+
+
 # (setting, [(batch_size, batch_length), ...]) per mode.
 PLANS: dict[str, list[tuple[str, list[tuple[int, int]]]]] = {
     "quick": [("width256", [(16, 64)])],
     "full": [("width256", [(16, 64), (4, 256), (4, 1024)]), ("popgym512", [(4, 1024)])],
     # The GPU recipe (benchmarks/README.md): the reference-matched and paper-size settings.
     "gpu": [("width256", [(16, 64), (4, 1024)]), ("popgym512", [(4, 1024)])],
+    # The cpu preset at the windows the face fits to RepeatPrevious-Easy (8 x 128) and
+    # MemoryLength-100 (4 x 256); its floor, 16 x 64, was a6c955b's window for every task.
+    "cpu": [("cpu", [(8, 128), (4, 256)])],
     "tiny": [("tiny", [(2, 4)])],
 }
-REPEATS = {"quick": 2, "full": 5, "gpu": 5, "tiny": 1}
+REPEATS = {"quick": 2, "full": 5, "gpu": 5, "cpu": 4, "tiny": 1}
+BASELINE_CALLS = {"quick": 3, "full": 3, "gpu": 3, "cpu": 5, "tiny": 2}  # train steps per repeat
 VARIANTS = (("s3m", "parallel"), ("gru", "parallel"), ("s3m", "sequential"))
 
 
@@ -185,20 +225,14 @@ class Variant:
         self.model, self.scan, self.shape = model, scan, shape
         env = gym.make(ENV_ID)
         batch_size, batch_length = shape
-        self.config = get_preset("small-memory").override(
+        self.config = get_preset(setting_preset(setting)).override(
             **SIZES[setting], sequence_model=model, scan=scan, batch_size=batch_size,
             batch_length=batch_length,
         )  # fmt: skip
         agent = self.agent = Agent(self.config, env.observation_space, env.action_space)
         env.close()
         key = jax.random.key(0)
-        rng = np.random.default_rng(0)
-        batch = agent.dummy_batch(batch_size, batch_length)
-        batch["action"] = rng.integers(0, 4, batch["action"].shape).astype(batch["action"].dtype)
-        for k in agent.obs_spec.keys:
-            batch[k.name] = rng.random(batch[k.name].shape).astype(k.dtype)
-        batch["reward"] = rng.random(batch["reward"].shape).astype(np.float32)
-        self.batch = jax.device_put(batch)
+        self.batch = jax.device_put(random_batch(agent, batch_size, batch_length))
         self.key = key
         self.funcs: dict[str, dict[str, Any]] = {}
         self.args: dict[str, tuple] = {}
@@ -266,6 +300,17 @@ class Variant:
         return out
 
 
+def random_batch(agent: Any, batch_size: int, batch_length: int) -> dict[str, np.ndarray]:
+    """A replay-shaped batch of random actions (0-3), observations and rewards (seed 0)."""
+    rng = np.random.default_rng(0)
+    batch = agent.dummy_batch(batch_size, batch_length)
+    batch["action"] = rng.integers(0, 4, batch["action"].shape).astype(batch["action"].dtype)
+    for k in agent.obs_spec.keys:
+        batch[k.name] = rng.random(batch[k.name].shape).astype(k.dtype)
+    batch["reward"] = rng.random(batch["reward"].shape).astype(np.float32)
+    return batch
+
+
 def compile_total(info: dict[str, Any], median_s: float) -> float:
     """``lower`` + ``compile`` + the first call's warm-up over the steady median (never < 0:
     under load the first call can be faster than the median)."""
@@ -282,7 +327,7 @@ def predict_latency(setting: str, repeats: int) -> list[dict[str, Any]]:
     models = {}
     for model in ("s3m", "gru"):
         for n_envs in (1, 8):
-            r2i = R2I(ENV_ID, n_envs=n_envs, seed=0, preset="small-memory",
+            r2i = R2I(ENV_ID, n_envs=n_envs, seed=0, preset=setting_preset(setting),
                       sequence_model=model, buffer_size=4096, batch_size=2, batch_length=64,
                       **SIZES[setting])  # fmt: skip
             obs = r2i.env.reset()
@@ -314,7 +359,7 @@ def sampler_comparison(setting: str, starts: int, repeats: int) -> dict[str, Any
     uniform per latent, inverse CDF), timed interleaved."""
     from r2i_agent import distributions as dists
 
-    wm = get_preset("small-memory").override(**SIZES[setting]).world_model
+    wm = get_preset(setting_preset(setting)).override(**SIZES[setting]).world_model
     logits = jax.random.normal(jax.random.key(0), (starts, wm.stoch, wm.classes), jnp.float32)
     fns = {"categorical": jax.jit(lambda k, lg: jax.random.categorical(k, lg, -1)),
            "inverse_cdf": jax.jit(dists.sample_index)}  # fmt: skip
@@ -331,11 +376,300 @@ def sampler_comparison(setting: str, starts: int, repeats: int) -> dict[str, Any
             "categorical_over_inverse_cdf": med["categorical"] / med["inverse_cdf"]}  # fmt: skip
 
 
+# --------------------------------------------------------------------------- other versions
+
+WORKER_TAG = "@@speed-worker@@ "
+ROOT = pathlib.Path(__file__).resolve().parents[1]
+VERSIONS = ("current", "baseline")
+
+
+def _git(*args: str) -> str:
+    return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True,
+                          check=True).stdout.strip()  # fmt: skip
+
+
+def module_file(site: str | os.PathLike[str] | None, cwd: str | os.PathLike[str]) -> str:
+    """``r2i_agent.__file__`` as a worker with ``site`` (None: this install) imports it."""
+    code = "import r2i_agent; print(r2i_agent.__file__)"
+    cmd = [sys.executable, "-c", code]
+    done = subprocess.run(cmd, cwd=cwd, env=worker_env(site), capture_output=True, text=True)
+    if done.returncode:
+        raise RuntimeError(f"importing r2i_agent failed:\n{done.stderr[-2000:]}")
+    return done.stdout.strip().splitlines()[-1]
+
+
+def install_revision(rev: str, root: str | os.PathLike[str]) -> dict[str, Any]:
+    """Check ``rev`` out into ``root/src`` and install it apart into ``root/site``.
+
+    ``git archive`` of the commit (no worktree is registered in the shared repository), then
+    ``pip install --no-deps --no-build-isolation --target root/site`` (not editable: the
+    package maps the top-level envs/ and wrappers/ folders into ``r2i_agent``, so a plain
+    ``PYTHONPATH`` to a checkout would not import). A worker with ``PYTHONPATH=root/site`` and
+    its working folder outside the repository imports that copy (``PYTHONPATH`` precedes the
+    editable install's finder, which ``sys.meta_path`` consults after the path); the returned
+    ``module_file`` is checked to lie under ``site``.
+    """
+    root = pathlib.Path(root)
+    t0 = time.perf_counter()
+    commit = _git("rev-parse", "--verify", f"{rev}^{{commit}}")
+    src, site = root / "src", root / "site"
+    src.mkdir(parents=True)
+    archive = subprocess.run(["git", "archive", "--format=tar", commit], cwd=ROOT,
+                             capture_output=True, check=True).stdout  # fmt: skip
+    with tarfile.open(fileobj=__import__("io").BytesIO(archive)) as tar:
+        tar.extractall(src, filter="data")
+    cmd = [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",
+           "--no-build-isolation", "--no-compile", "--target", str(site), str(src)]  # fmt: skip
+    done = subprocess.run(cmd, cwd=root, capture_output=True, text=True)
+    if done.returncode:
+        raise RuntimeError(f"pip install of {rev} ({commit}) failed:\n{done.stderr[-3000:]}")
+    found = module_file(site, root)
+    if not pathlib.Path(found).resolve().is_relative_to(site.resolve()):
+        raise RuntimeError(f"a worker with PYTHONPATH={site} imports {found}, not the copy")
+    return {"rev": rev, "commit": commit, "site": str(site), "module_file": found,
+            "install_s": time.perf_counter() - t0}  # fmt: skip
+
+
+@contextlib.contextmanager
+def installed_revision(rev: str) -> Iterator[dict[str, Any]]:
+    """:func:`install_revision` into a temporary folder, removed afterwards."""
+    with tempfile.TemporaryDirectory(prefix="r2i-baseline-") as tmp:
+        yield install_revision(rev, tmp)
+
+
+def worker_env(site: str | os.PathLike[str] | None) -> dict[str, str]:
+    """The environment of a worker: ``PYTHONPATH`` is ``site`` alone (or unset: this tree)."""
+    env = dict(os.environ)
+    env.pop("PYTHONPATH", None)
+    if site is not None:
+        env["PYTHONPATH"] = str(site)
+    env.setdefault("JAX_PLATFORMS", "cpu")
+    return env
+
+
+class WorkerError(RuntimeError):
+    pass
+
+
+class Worker:
+    """A ``speed.py --worker`` process: one JSON line in (the task), then one JSON reply line
+    per request line; the worker's own stdout and stderr go to ``log``.
+
+    ``task["factory"]`` is ``"module:function"`` of a benchmark script; the function gets the
+    task and returns ``(info, serve)``: ``info`` goes back at once (``ready``), ``serve(request)``
+    answers every later request. A task the version cannot build answers ``{"error": ...}``.
+    """
+
+    def __init__(self, label: str, task: dict[str, Any], site: str | None, workdir: str) -> None:
+        self.label = label
+        self.log_path = pathlib.Path(workdir) / f"{label}.log"
+        self._log = open(self.log_path, "w")  # noqa: SIM115  (closed in close())
+        self.proc = subprocess.Popen(
+            [sys.executable, str(pathlib.Path(__file__).resolve()), "--worker"],
+            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._log, cwd=workdir,
+            env=worker_env(site), text=True,
+        )  # fmt: skip
+        self.ready = self.ask(task)
+
+    def log_tail(self, n: int = 3000) -> str:
+        self._log.flush()
+        return self.log_path.read_text(errors="replace")[-n:]
+
+    def ask(self, message: dict[str, Any]) -> dict[str, Any]:
+        assert self.proc.stdin is not None and self.proc.stdout is not None
+        try:
+            self.proc.stdin.write(json.dumps(message) + "\n")
+            self.proc.stdin.flush()
+        except BrokenPipeError:
+            raise WorkerError(f"{self.label} worker died:\n{self.log_tail()}") from None
+        while True:
+            line = self.proc.stdout.readline()
+            if not line:
+                raise WorkerError(f"{self.label} worker died:\n{self.log_tail()}")
+            if line.startswith(WORKER_TAG):
+                reply = json.loads(line[len(WORKER_TAG) :])
+                if "error" in reply and "ready" in reply:
+                    raise WorkerError(f"{self.label} worker: {reply['error']}")
+                return reply
+
+    def close(self) -> None:
+        if self.proc.poll() is None:
+            with contextlib.suppress(BrokenPipeError, OSError):
+                assert self.proc.stdin is not None
+                self.proc.stdin.write(json.dumps({"op": "quit"}) + "\n")
+                self.proc.stdin.close()
+            try:
+                self.proc.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self._log.close()
+
+
+def worker_main() -> None:
+    """The worker side of :class:`Worker` (``speed.py --worker``)."""
+    proto = os.fdopen(os.dup(1), "w", buffering=1)
+    os.dup2(2, 1)  # what the libraries print goes to the log, not into the replies
+    sys.stdout = sys.stderr
+
+    def say(obj: dict[str, Any]) -> None:
+        proto.write(WORKER_TAG + json.dumps(obj, default=str) + "\n")
+        proto.flush()
+
+    task = json.loads(sys.stdin.readline())
+    try:
+        module, name = task["factory"].split(":")
+        info, serve = getattr(importlib.import_module(module), name)(task)
+    except Exception as e:  # a version that cannot build the task: say why
+        say({"error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc()[-3000:]})
+        return
+    say({**info, "module_file": r2i_agent.__file__, "pid": os.getpid()})
+    for line in sys.stdin:
+        request = json.loads(line)
+        if request.get("op") == "quit":
+            break
+        try:
+            say(serve(request))
+        except Exception as e:
+            say({"error": f"{type(e).__name__}: {e}", "ready": False,
+                 "traceback": traceback.format_exc()[-3000:]})  # fmt: skip
+            return
+
+
+def compare_versions(
+    task: dict[str, Any],
+    baseline: dict[str, Any],
+    repeats: int,
+    request: dict[str, Any],
+    on_reply: Callable[[str, int, dict[str, Any]], None] | None = None,
+) -> dict[str, Any]:
+    """Run ``task`` in a worker of this tree and one of the installed ``baseline`` (started in
+    turn, so their builds and compiles do not overlap), then send ``request`` ``repeats`` times
+    to each, alternating in ABBA order (current first on even repeats): the two never run at
+    once. Returns ``{"current": {...}, "baseline": {...}}``, each with its ``ready`` info and its
+    ``replies``, or ``unsupported`` (the error) where that version could not build the task."""
+    sites = {"current": None, "baseline": baseline["site"]}
+    out: dict[str, dict[str, Any]] = {}
+    workers: dict[str, Worker] = {}
+    with tempfile.TemporaryDirectory(prefix="r2i-worker-") as workdir:
+        try:
+            for label in VERSIONS:
+                t = time.perf_counter()
+                w = Worker(label, task, sites[label], workdir)
+                ready = dict(w.ready, startup_s=time.perf_counter() - t)
+                if "error" in ready:
+                    out[label] = {"unsupported": ready["error"], "trace": ready.get("traceback")}
+                    w.close()
+                    continue
+                site, found = sites[label], pathlib.Path(ready["module_file"]).resolve()
+                if site is not None and not found.is_relative_to(pathlib.Path(site).resolve()):
+                    raise WorkerError(f"the baseline worker imported {found}, not {site}")
+                workers[label] = w
+                out[label] = {"ready": ready, "replies": []}
+            for r in range(repeats):
+                order = [v for v in (VERSIONS if r % 2 == 0 else VERSIONS[::-1]) if v in workers]
+                for label in order:
+                    reply = workers[label].ask(request)
+                    if "error" in reply:
+                        raise WorkerError(f"{label} worker: {reply['error']}")
+                    out[label]["replies"].append(reply)
+                    if on_reply is not None:
+                        on_reply(label, r, reply)
+        finally:
+            for w in workers.values():
+                w.close()
+    return out
+
+
+def train_step_worker(task: dict[str, Any]) -> tuple[dict[str, Any], Callable]:
+    """Worker factory: the setting's agent through this version's ``R2I(env, preset=...,
+    **overrides)``, its jitted train step compiled on a random batch of the task's shape (the
+    face's own window is not used), then ``serve({"calls": K})`` times K steps."""
+    from r2i_agent import R2I
+
+    model = R2I(task["env_id"], preset=task["preset"], seed=0, **task["overrides"])
+    agent = model._agent
+    batch = jax.device_put(random_batch(agent, task["batch_size"], task["batch_length"]))
+    key = jax.random.key(0)
+    state = model.train_state
+    t0 = time.perf_counter()
+    compiled = agent.train_step.lower(state, batch, key).compile()
+    compile_s = time.perf_counter() - t0
+    first_s, (state, _) = _timed(compiled, state, batch, key)
+    holder = [state]
+
+    def serve(request: dict[str, Any]) -> dict[str, Any]:
+        times = []
+        for _ in range(int(request["calls"])):
+            dt, (holder[0], _) = _timed(compiled, holder[0], batch, key)
+            times.append(dt)
+        return {"times_s": times}
+
+    cfg = model.config
+    info = {"compile_s": compile_s, "first_call_s": first_s,
+            "face_window": [cfg.batch_size, cfg.batch_length]}  # fmt: skip
+    return info, serve
+
+
+def _version_summary(side: dict[str, Any]) -> dict[str, Any]:
+    if "unsupported" in side:
+        return {"unsupported": side["unsupported"]}
+    times = [t for reply in side["replies"] for t in reply["times_s"]]
+    return {
+        "module_file": side["ready"]["module_file"],
+        "compile_s": side["ready"]["compile_s"],
+        "first_call_s": side["ready"]["first_call_s"],
+        "face_window": side["ready"]["face_window"],
+        "times_s": times,
+        "repeat_median_ms": [1e3 * statistics.median(r["times_s"]) for r in side["replies"]],
+        "train_step_ms": 1e3 * statistics.median(times) if times else None,
+    }
+
+
+def baseline_train_steps(
+    mode: str, baseline: dict[str, Any], repeats: int, calls: int,
+    save: Callable[[list[dict[str, Any]]], None] | None = None,
+) -> list[dict[str, Any]]:  # fmt: skip
+    """The s3m train step of every (setting, shape) of plan ``mode``, this tree against the
+    installed ``baseline``, in alternating workers (:func:`compare_versions`)."""
+    records: list[dict[str, Any]] = []
+    for setting, shapes in PLANS[mode]:
+        for b, t in shapes:
+            task = {"factory": "speed:train_step_worker", "env_id": ENV_ID,
+                    "preset": setting_preset(setting), "overrides": SIZES[setting],
+                    "batch_size": b, "batch_length": t}  # fmt: skip
+            sides = compare_versions(task, baseline, repeats, {"calls": calls})
+            rec: dict[str, Any] = {"setting": setting, "preset": task["preset"],
+                                   "batch_size": b, "batch_length": t, "repeats": repeats,
+                                   "calls_per_repeat": calls}  # fmt: skip
+            rec.update({label: _version_summary(sides[label]) for label in VERSIONS})
+            cur, old = rec["current"].get("train_step_ms"), rec["baseline"].get("train_step_ms")
+            rec["baseline_over_current"] = old / cur if cur and old else None
+            records.append(rec)
+            if save is not None:
+                save(records)
+    return records
+
+
 # --------------------------------------------------------------------------- run
 
 
-def run(mode: str, out_dir: str | os.PathLike[str], repeats: int | None = None) -> dict[str, Any]:
-    """Run plan ``mode`` ("quick", "full", "gpu", "tiny"); write speed.json + speed.png."""
+def run(
+    mode: str,
+    out_dir: str | os.PathLike[str],
+    repeats: int | None = None,
+    baseline: str | None = None,
+    calls: int | None = None,
+    command: str | None = None,
+    name: str = "speed",
+) -> dict[str, Any]:
+    """Run plan ``mode`` ("quick", "full", "gpu", "cpu", "tiny"); write ``<name>.json`` and
+    ``<name>.png`` (speed.json and speed.png by default).
+
+    ``baseline``: a git revision whose train step is timed against this tree's first
+    (:func:`baseline_train_steps`, ``calls`` steps per repeat); speed.json is written after
+    every shape of that part (``"partial": true`` until the whole run is done)."""
+    json_path = pathlib.Path(out_dir) / f"{name}.json"
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     repeats = repeats or REPEATS[mode]
@@ -347,6 +681,8 @@ def run(mode: str, out_dir: str | os.PathLike[str], repeats: int | None = None) 
         "repeats": repeats,
         "env": ENV_ID,
         "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "command": command,
+        "code": code_version(),
         "machine": machine_info(),
         "memory_method": "XLA compiled.memory_analysis(): argument + output + temp - alias bytes",
         "flops_method": (
@@ -356,6 +692,25 @@ def run(mode: str, out_dir: str | os.PathLike[str], repeats: int | None = None) 
         "plan": PLANS[mode],
         "sizes": {s: SIZES[s] for s, _ in PLANS[mode]},
     }
+    if baseline is not None:
+        calls = calls or BASELINE_CALLS[mode]
+        with installed_revision(baseline) as inst:
+            result["baseline"] = {k: v for k, v in inst.items() if k != "site"}
+            result["baseline"]["method"] = (
+                "train_step_worker: R2I(env, preset, **overrides) of each version in its own "
+                f"process, its jitted train step on one random batch; {repeats} repeats of "
+                f"{calls} steps, the versions alternating (ABBA); ratio = median baseline ms / "
+                "median current ms over all timed steps"
+            )
+
+            def save(recs: list[dict[str, Any]]) -> None:
+                result["baseline"]["records"] = recs
+                result["partial"] = True
+                result["wall_s"] = time.perf_counter() - t_start
+                write_json(json_path, result)
+
+            recs = baseline_train_steps(mode, inst, repeats, calls, save)
+            result["baseline"]["records"] = recs
     peak_n = 256 if tiny else 2048
     peaks = [matmul_peak(peak_n, 5)]
     loop_check = xla_counts_loop_body_once()
@@ -413,8 +768,10 @@ def run(mode: str, out_dir: str | os.PathLike[str], repeats: int | None = None) 
     result["ratios"] = ratios(records)
     result["process_maxrss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     result["wall_s"] = time.perf_counter() - t_start
-    (out / "speed.json").write_text(json.dumps(result, indent=1, default=str))
-    plot(result, out / "speed.png")
+    result["load_average_end"] = load_average()
+    result["partial"] = False
+    write_json(json_path, result)
+    plot(result, out / f"{name}.png")
     return result
 
 
@@ -447,7 +804,8 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     get = {(r["setting"], r["batch_size"], r["batch_length"], r["sequence_model"], r["scan"]): r
            for r in recs}  # fmt: skip
     x = np.arange(len(labels))
-    fig, axes = plt.subplots(1, 3, figsize=(15, 4.5))
+    base = (result.get("baseline") or {}).get("records", [])
+    fig, axes = plt.subplots(1, 3 + bool(base), figsize=(15 + 5 * bool(base), 4.5))
     panels = [
         ("train_step_ms", "full train step (WM + imagination + AC)",
          [("s3m", "parallel"), ("gru", "parallel")]),
@@ -456,6 +814,16 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
         ("imagine_ms", "imagination only (Agent.imagine)",
          [("s3m", "parallel"), ("gru", "parallel")]),
     ]  # fmt: skip
+    if base:  # this tree's train step against --baseline's, timed in alternating workers
+        ax, bx = axes[3], np.arange(len(base))
+        for i, label in enumerate(VERSIONS):
+            vals = [r[label].get("train_step_ms") or 0.0 for r in base]
+            name = "current" if label == "current" else result["baseline"]["commit"][:7]
+            ax.bar(bx + (i - 0.5) * 0.4, vals, 0.4, label=name)
+        ax.set_xticks(bx, [f"{r['setting']}\n{r['batch_size']}x{r['batch_length']}" for r in base])
+        ax.set_ylabel("median ms")
+        ax.set_title("train step, this tree against --baseline", fontsize=10)
+        ax.legend(fontsize=8)
     for ax, (field, title, series) in zip(axes, panels):
         width = 0.8 / len(series)
         for i, (model, scan) in enumerate(series):
@@ -504,6 +872,8 @@ def markdown(result: dict[str, Any]) -> str:
             f"{q['gru_over_s3m_train']:.2f} | {q['gru_over_s3m_wm']:.2f} | "
             f"{q['sequential_over_parallel_wm']:.2f} |"
         )
+    if result.get("baseline"):
+        lines += ["", baseline_markdown(result["baseline"])]
     lines += ["", "| predict (R2I.predict) | n_envs | median ms |", "|---|---|---|"]
     for p in result["predict"]:
         lines.append(f"| {p['sequence_model']} | {p['n_envs']} | {p['median_ms']:.2f} |")
@@ -516,16 +886,51 @@ def markdown(result: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def baseline_markdown(baseline: dict[str, Any]) -> str:
+    """The train step of this tree against ``--baseline``'s, from speed.json's ``baseline``."""
+    rev = baseline["commit"][:7]
+    lines = [f"| setting | B x T | current train step ms | {rev} train step ms | "
+             f"{rev} / current |", "|---|---|---|---|---|"]  # fmt: skip
+    for r in baseline.get("records", []):
+        cells = []
+        for label in VERSIONS:
+            side = r[label]
+            cells.append("unsupported" if "unsupported" in side else f"{side['train_step_ms']:.0f}")
+        ratio = r["baseline_over_current"]
+        lines.append(
+            f"| {r['setting']} | {r['batch_size']} x {r['batch_length']} | "
+            f"{cells[0]} | {cells[1]} | {'-' if ratio is None else f'{ratio:.2f}'} |"
+        )
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> None:
+    if (sys.argv[1:] if argv is None else argv) == ["--worker"]:
+        worker_main()
+        return
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     mode = parser.add_mutually_exclusive_group()
     mode.add_argument("--quick", action="store_true", help="reduced set, at most 5 minutes")
     mode.add_argument("--gpu", action="store_true", help="the GPU recipe (paper-size settings)")
+    mode.add_argument("--cpu", action="store_true", help="the cpu preset at its three windows")
+    mode.add_argument("--tiny", action="store_true", help="test-sized run")
     parser.add_argument("--out", default=str(study_dir("speed")))
     parser.add_argument("--repeats", type=int, default=None)
+    parser.add_argument(
+        "--baseline",
+        default=None,
+        metavar="REV",
+        help="also time this git revision's train step, alternating",
+    )
+    parser.add_argument("--calls", type=int, default=None,
+                        help="train steps per repeat of the --baseline part")  # fmt: skip
+    parser.add_argument("--name", default="speed", help="file stem: <out>/<name>.json, .png")
     args = parser.parse_args(argv)
-    result = run("quick" if args.quick else "gpu" if args.gpu else "full", args.out, args.repeats)
-    print_report(result, markdown(result), args.out, "speed")
+    names = ("quick", "gpu", "cpu", "tiny")
+    mode_name = next((n for n in names if getattr(args, n)), "full")
+    command = " ".join(["python", "benchmarks/speed.py", *(sys.argv[1:] if argv is None else argv)])
+    result = run(mode_name, args.out, args.repeats, args.baseline, args.calls, command, args.name)
+    print_report(result, markdown(result), args.out, args.name)
 
 
 if __name__ == "__main__":
