@@ -527,9 +527,9 @@ class PersistenceMixin:
         if replay.directory is not None:
             replay.flush()
             warnings.warn(
-                f"This model's replay lives on disk in {replay.directory!r}; it was flushed "
-                f"there rather than copied to {os.fspath(path)!r}. Resume it with "
-                f"R2I.load(..., replay_dir={replay.directory!r}).",
+                f"This model's replay lives on disk in {replay.directory!r}; save_replay_buffer "
+                "flushes it there instead of copying it (the same message each time, so it "
+                f"shows once). Resume it with R2I.load(..., replay_dir={replay.directory!r}).",
                 UserWarning,
                 stacklevel=2,
             )
