@@ -138,8 +138,8 @@ class Agent:
         self.actor = Actor(ac_cfg, self.act_spec)
         self.critic = Critic(ac_cfg, wm_cfg.reward_bins)
         self.wm_tx = world_model_optimizer(config)
-        self.actor_tx = adam_chain(ac_cfg.actor_lr, ac_cfg.ac_eps, ac_cfg.ac_clip)
-        self.critic_tx = adam_chain(ac_cfg.critic_lr, ac_cfg.ac_eps, ac_cfg.ac_clip)
+        self.actor_tx = adam_chain(ac_cfg.actor_lr, ac_cfg.ac_eps, ac_cfg.actor_clip)
+        self.critic_tx = adam_chain(ac_cfg.critic_lr, ac_cfg.ac_eps, ac_cfg.critic_clip)
         self.feature_kind = ac_cfg.policy_features
         self._carry_shapes: dict[str, tuple[tuple[int, ...], Any]] | None = None
         self.init = jax.jit(self._init)

@@ -28,6 +28,12 @@ class SSMConfig:
     dt_max: float = 1e-1
     discretization: Literal["bilinear", "zoh"] = "bilinear"
     scan: Literal["parallel", "sequential"] = "parallel"  # training-time scan over T
+    # Scale of C̃'s init: "r2i" std 1/sqrt(P*H), the official code's (its lecun_normal has
+    # fan_in P*H; spec §1.3 item 7), or "s5" std 1/sqrt(P), S5's own (sqrt(H) times larger).
+    c_init: Literal["r2i", "s5"] = "r2i"
+    # True: Re(Λ) is clipped to <= -1e-4 in the forward pass (S5's clip_eigs), so |Λ̄| < 1 and
+    # a long scan cannot overflow. Off in the paper and the official code (clip_eigs: False).
+    clip_eigs: bool = False
 
 
 @dataclass(frozen=True)
@@ -44,7 +50,15 @@ class WorldModelConfig:
     encoder_layers: int = 1
     encoder_units: int = 512
     cnn_depth: int = 32  # image encoder/decoder base depth d (channels d, 2d, 4d, 8d)
-    head_layers: int = 2  # reward, continue and vector-decoder MLPs
+    # Vector decoder MLP: 1 x 512 in the official POPGym config (enc/dec mlp 1 x 512), as deep
+    # as the encoder in every official config (spec §2.2).
+    decoder_layers: int = 1
+    decoder_units: int = 512
+    # True: one-hot vector observations are symlogged like other vectors, in the encoder and
+    # in the decoder targets (0 or log 2), as the official code does (symlog_inputs and
+    # symlog_mse act on every vector key); False: plain one-hots.
+    symlog_onehot: bool = True
+    head_layers: int = 2  # reward and continue MLPs
     # Inputs of the decoder, reward and continue heads: "output" (z, h) as in DreamerV3 and
     # R2I, or "full" (z, h, x), which also exposes the SSM states (see benchmarks/README.md).
     head_features: Literal["output", "full"] = "output"
@@ -84,7 +98,7 @@ class ActorCriticConfig:
     # Imagination starts: 0 = every posterior state of the batch (paper, DreamerV3); n > 0 =
     # n of them drawn without replacement each train step (cheaper on a CPU).
     imag_starts: int = 0
-    gamma: float = 0.997
+    gamma: float = 1.0 - 1.0 / 333.0  # official horizon 333 (spec §2.1); Table 2 rounds to 0.997
     lam: float = 0.95
     entropy: float = 3e-4
     slow_critic_fraction: float = 0.02
@@ -96,7 +110,8 @@ class ActorCriticConfig:
     actor_lr: float = 3e-5
     critic_lr: float = 3e-5
     ac_eps: float = 1e-5
-    ac_clip: float = 100.0
+    actor_clip: float = 100.0  # global-norm gradient clips (Table 2: 100 for both)
+    critic_clip: float = 100.0
 
 
 @dataclass(frozen=True)
@@ -143,9 +158,13 @@ class R2IConfig:
             "n_layers": ssm.n_layers, "state_size": ssm.state_size, "n_blocks": ssm.n_blocks,
             "encoder_units": wm.encoder_units, "head_units": wm.head_units,
             "cnn_depth": wm.cnn_depth, "actor_units": ac.actor_units,
+            "decoder_units": wm.decoder_units, "actor_clip": ac.actor_clip,
+            "critic_clip": ac.critic_clip, "model_clip": wm.model_clip,
             "imag_horizon": ac.imag_horizon, "model_lr": wm.model_lr, "actor_lr": ac.actor_lr,
             "critic_lr": ac.critic_lr, "dt_min": ssm.dt_min,
         }  # fmt: skip
+        if wm.decoder_layers < 0:
+            raise ValueError(f"decoder_layers must be 0 or more, got {wm.decoder_layers!r}.")
         if ac.imag_starts < 0:
             raise ValueError(f"imag_starts must be 0 (all) or positive, got {ac.imag_starts!r}.")
         for name, value in positive.items():
@@ -176,6 +195,7 @@ class R2IConfig:
             "discretization": (ssm.discretization, ("bilinear", "zoh")),
             "scan": (ssm.scan, ("parallel", "sequential")),
             "head_features": (wm.head_features, ("output", "full")),
+            "c_init": (ssm.c_init, ("r2i", "s5")),
             "reward_head": (wm.reward_head, ("twohot", "symlog_mse")),
         }
         for name, (value, allowed) in choices.items():
@@ -221,13 +241,33 @@ class R2IConfig:
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> R2IConfig:
+        """The inverse of :meth:`to_dict`. A dict written before a field existed gets the value
+        that reproduces the model it was saved from (:data:`LEGACY_DEFAULTS`)."""
         wm = dict(data["world_model"])
-        wm["ssm"] = SSMConfig(**wm["ssm"])
+        ssm = {**LEGACY_DEFAULTS["ssm"], **wm["ssm"]}
+        for name, value in LEGACY_DEFAULTS["world_model"].items():
+            wm.setdefault(name, wm.get(value, value))  # a field name: copy its value
+        ac = dict(data["actor_critic"])
+        if "ac_clip" in ac:  # one clip for both, before actor_clip / critic_clip
+            clip = ac.pop("ac_clip")
+            ac.setdefault("actor_clip", clip)
+            ac.setdefault("critic_clip", clip)
+        wm["ssm"] = SSMConfig(**ssm)
         return cls(
             world_model=WorldModelConfig(**wm),
-            actor_critic=ActorCriticConfig(**data["actor_critic"]),
+            actor_critic=ActorCriticConfig(**ac),
             **{k: v for k, v in data.items() if k not in ("world_model", "actor_critic")},
         )
+
+
+# Fields added after models were first saved, with the value that rebuilds such a model: the
+# S5 C̃ scale, a vector decoder as deep and wide as the heads (a field name), plain one-hots.
+LEGACY_DEFAULTS: dict[str, dict[str, Any]] = {
+    "ssm": {"c_init": "s5", "clip_eigs": False},
+    "world_model": {
+        "decoder_layers": "head_layers", "decoder_units": "head_units", "symlog_onehot": False,
+    },
+}  # fmt: skip
 
 
 def _check_field_types(config: Any) -> None:
@@ -302,77 +342,112 @@ def _override(config: Any, overrides: dict[str, Any]) -> Any:
 
 
 def _small_memory() -> R2IConfig:
-    # Paper Table 1 "Small Memory" (BSuite, POPGym) with the POPGym MLP sizes of spec §2.2.
+    """Paper Table 1 "Small Memory" (BSuite, POPGym) with Table 2's loop, and the official
+    ``popgym`` config (``configs.yaml``) where the paper is silent.
+
+    * S3M sizes: Table 1 (units 1024, h 512, x 512 per layer, 3 layers).
+    * Batch 4 x 1024, FIFO 1e7, lrs, clips, KL scales, γ, λ, entropy: Table 2.
+    * MLPs (encoder and decoder 1 x 512, heads, actor and critic 2 x 512), the hidden-state
+      policy (``actor.inputs: [stoch, hidden]``), train_ratio 64: the ``popgym`` config.
+    * C̃ init std 1/sqrt(P*H), symlogged one-hot inputs and targets, γ = 1 - 1/333: the
+      official code (``mimo.py`` lecun_normal on (H, P, 2); ``symlog_inputs``,
+      ``vector_dist: symlog_mse``; ``horizon: 333``).
+    """
     return R2IConfig(
         world_model=WorldModelConfig(
-            units=1024, deter=512, ssm=SSMConfig(n_layers=3, state_size=512)
+            units=1024, deter=512, ssm=SSMConfig(n_layers=3, state_size=512),
+            encoder_layers=1, encoder_units=512, decoder_layers=1, decoder_units=512,
         ),
         actor_critic=ActorCriticConfig(policy_features="hidden"),
         batch_size=4,
         batch_length=1024,
         train_ratio=64,
         preset="small-memory",
-    )
+    )  # fmt: skip
 
 
 def _popgym() -> R2IConfig:
-    # chandar-lab/Recall2Imagine PR #4 (spec §2.2): units 1024, deter 512, P 512, 5 layers.
-    base = _small_memory()
-    return base.override(n_layers=5, preset="popgym")
+    """``small-memory`` with 5 SSM layers: the POPGym sizes of chandar-lab/Recall2Imagine PR #4
+    (branch ``popgym``, "config fix", the maintainers' correction of ``main``'s mismatched
+    POPGym sizes; spec §2.2): units 1024, h 512, x 512."""
+    return _small_memory().override(n_layers=5, preset="popgym")
+
+
+def _bsuite() -> R2IConfig:
+    """BSuite as the paper describes it: ``small-memory``'s sizes (Table 1 names BSuite under
+    Small Memory) and Table 2's loop, with the output-state policy π(a | z, h) (§4.1: "we
+    leverage the output state policy").
+
+    Where the paper is silent this follows the only official BSuite config
+    (``configs_backup.yaml``; the repository's README says BSuite is "coming soon", so whether
+    it produced the paper's runs is unverified): train_ratio 1024 and encoder/decoder MLPs
+    5 x 1024. Its other departures from the paper are not taken: 16 x 256 windows, a 5e6
+    buffer, units 512 and x 128 per layer (Tables 1-2 say 4 x 1024, 1e7, 1024 and 512), ZOH
+    (Table 2 says bilinear), the hidden-state policy (§4.1 says output state), and
+    ``reset_mode: none`` with zero initial states (this project always resets at episode
+    starts, to a learned initial state that starts at zero).
+    """
+    return _small_memory().override(
+        policy_features="output", train_ratio=1024, encoder_layers=5, encoder_units=1024,
+        decoder_layers=5, decoder_units=1024, preset="bsuite",
+    )  # fmt: skip
 
 
 def _small() -> R2IConfig:
-    # Paper Table 1 "Small" (Atari, DMC): output-state policy as in DreamerV3.
+    """Paper Table 1 "Small" (Atari, DMC) with Table 2's loop, and the official ``dmc_proprio``
+    config where the paper is silent.
+
+    * S3M sizes: Table 1 (units 512, h 512, x 192 per layer, 5 layers).
+    * Batch 4 x 1024 and a 1e7 FIFO: Table 2 ("in all environments"; the official
+      ``atari100k`` and ``dmc_*`` configs keep both).
+    * train_ratio 512, heads, actor and critic 2 x 512, CNN depth 32, and encoder/decoder MLPs
+      5 x 1024 (the config's ``.*\\.layers: 2`` and ``.*\\.units: 512`` leave ``mlp_layers``
+      and ``mlp_units`` at the defaults): ``dmc_proprio`` / ``dmc_vision``. Atari100k uses
+      train_ratio 1024: pass ``train_ratio=1024``.
+    * The output-state policy π(a | z, h): §4.3 for Atari and DMC proprio (DMC vision used the
+      hidden-state policy: pass ``policy_features="hidden"``).
+    """
     return R2IConfig(
         world_model=WorldModelConfig(
-            units=512,
-            deter=512,
-            ssm=SSMConfig(n_layers=5, state_size=192),
-            encoder_layers=2,
-            encoder_units=512,
+            units=512, deter=512, ssm=SSMConfig(n_layers=5, state_size=192),
+            encoder_layers=5, encoder_units=1024, decoder_layers=5, decoder_units=1024,
             cnn_depth=32,
         ),
         actor_critic=ActorCriticConfig(policy_features="output"),
-        batch_size=16,
-        batch_length=64,
+        batch_size=4,
+        batch_length=1024,
         train_ratio=512,
-        buffer_size=1_000_000,
         preset="small",
-    )
+    )  # fmt: skip
 
 
 def _medium_memory() -> R2IConfig:
-    # Paper Table 1 "Medium Memory" (Memory Maze), with the mmaze values of spec §2.2.
+    """Paper Table 1 "Medium Memory" (Memory Maze), with the official ``mmaze`` config, the
+    code that produced the paper's Memory Maze results, where it departs from Table 2:
+
+    * model lr 3e-4, clip 200, weight decay 1e-2 (Table 2: 1e-4, 1000, none);
+    * KL scales dyn 0.8 / rep 0.2 (Table 2: 0.5 / 0.1); entropy 1e-3 (Table 2: 3e-4);
+    * actor and critic lr 1e-4 (Table 2: 3e-5); actor clip 200, critic clip 100 (Table 2:
+      100 for both; ``mmaze`` sets ``actor_opt.clip: 200`` only);
+    * heads, actor and critic 4 x 1024, encoder/decoder MLPs 4 x 400, CNN depth 48, and the
+      full-state policy π(a | z, h, x) (§4.2: "we use the full state policy").
+    """
     return R2IConfig(
         world_model=WorldModelConfig(
-            units=1024,
-            deter=2048,
-            ssm=SSMConfig(n_layers=5, state_size=512),
-            encoder_layers=4,
-            encoder_units=400,
-            cnn_depth=48,
-            head_layers=4,
-            head_units=1024,
-            dyn_scale=0.8,
-            rep_scale=0.2,
-            model_lr=3e-4,
-            model_clip=200.0,
-            model_weight_decay=1e-2,
+            units=1024, deter=2048, ssm=SSMConfig(n_layers=5, state_size=512),
+            encoder_layers=4, encoder_units=400, decoder_layers=4, decoder_units=400,
+            cnn_depth=48, head_layers=4, head_units=1024, dyn_scale=0.8, rep_scale=0.2,
+            model_lr=3e-4, model_clip=200.0, model_weight_decay=1e-2,
         ),
         actor_critic=ActorCriticConfig(
-            policy_features="full",
-            actor_layers=4,
-            actor_units=1024,
-            entropy=1e-3,
-            actor_lr=1e-4,
-            critic_lr=1e-4,
-            ac_clip=200.0,
+            policy_features="full", actor_layers=4, actor_units=1024, entropy=1e-3,
+            actor_lr=1e-4, critic_lr=1e-4, actor_clip=200.0, critic_clip=100.0,
         ),
         batch_size=4,
         batch_length=1024,
         train_ratio=64,
         preset="medium-memory",
-    )
+    )  # fmt: skip
 
 
 def _cpu() -> R2IConfig:
@@ -396,6 +471,10 @@ def _cpu() -> R2IConfig:
     two of the env's longest episodes (``R2IConfig.fit_window``: 512 x 2 for RepeatPrevious-
     Hard's 155 steps and MemoryLength-200's 201, 256 x 4 for RepeatPrevious-Medium's 103), so
     a long-memory task's cue and recall share a window, at the same replayed steps per env step.
+
+    It keeps the settings its results were measured with where the paper presets now follow
+    the official code: S5's C̃ scale (``c_init="s5"``), a 2 x 128 vector decoder, plain (not
+    symlogged) one-hot inputs and targets, and γ = 0.997 (Table 2's rounding of 1 - 1/333).
     """
     return R2IConfig(
         world_model=WorldModelConfig(
@@ -403,10 +482,13 @@ def _cpu() -> R2IConfig:
             deter=128,
             stoch=16,
             classes=16,
-            ssm=SSMConfig(n_layers=2, state_size=64),
+            ssm=SSMConfig(n_layers=2, state_size=64, c_init="s5"),
             encoder_layers=1,
             encoder_units=128,
             cnn_depth=16,
+            decoder_layers=2,
+            decoder_units=128,
+            symlog_onehot=False,
             head_layers=2,
             head_units=128,
             head_features="full",
@@ -421,6 +503,7 @@ def _cpu() -> R2IConfig:
             policy_features="full",
             imag_horizon=3,
             imag_starts=256,
+            gamma=0.997,
             actor_layers=2,
             actor_units=128,
             actor_lr=3e-4,
@@ -439,6 +522,7 @@ def _cpu() -> R2IConfig:
 PRESETS = {
     "small-memory": _small_memory,
     "popgym": _popgym,
+    "bsuite": _bsuite,
     "small": _small,
     "medium-memory": _medium_memory,
     "cpu": _cpu,
@@ -446,7 +530,8 @@ PRESETS = {
 
 
 def get_preset(name: str) -> R2IConfig:
-    """A named preset: ``small-memory``, ``popgym``, ``small``, ``medium-memory`` or ``cpu``."""
+    """A named preset: ``small-memory``, ``popgym``, ``bsuite``, ``small``, ``medium-memory`` or
+    ``cpu``."""
     if name not in PRESETS:
         raise ValueError(f"Unknown preset {name!r}. Available presets: {', '.join(PRESETS)}.")
     return PRESETS[name]()

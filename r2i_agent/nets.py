@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Literal
 
 import flax.linen as nn
 import jax
@@ -10,14 +11,19 @@ import jax.numpy as jnp
 import numpy as np
 
 
-def fan_avg_init(outscale: float = 1.0) -> nn.initializers.Initializer:
-    """DreamerV3's 'normal, fan avg' init: truncated normal, std sqrt(outscale / fan_avg).
+def fan_avg_init(
+    outscale: float = 1.0, dist: Literal["normal", "uniform"] = "normal"
+) -> nn.initializers.Initializer:
+    """DreamerV3's fan-avg inits: ``"normal"``, truncated normal with std sqrt(outscale /
+    fan_avg), or ``"uniform"`` on ±sqrt(3 outscale / fan_avg) (the official ``Linear``'s
+    default, used by its ``*_stats`` layers and the CNN decoder's input layer).
 
     ``outscale=0`` gives all zeros (reward head and critic output).
     """
     if outscale == 0.0:
         return nn.initializers.zeros
-    return nn.initializers.variance_scaling(outscale, "fan_avg", "truncated_normal")
+    kind = "truncated_normal" if dist == "normal" else "uniform"
+    return nn.initializers.variance_scaling(outscale, "fan_avg", kind)
 
 
 class Dense(nn.Module):
@@ -27,12 +33,12 @@ class Dense(nn.Module):
     norm: bool = True
     act: bool = True
     outscale: float = 1.0
+    init: Literal["normal", "uniform"] = "normal"
 
     @nn.compact
     def __call__(self, x: jax.Array) -> jax.Array:
-        x = nn.Dense(
-            self.features, use_bias=not self.norm, kernel_init=fan_avg_init(self.outscale)
-        )(x)
+        init = fan_avg_init(self.outscale, self.init)
+        x = nn.Dense(self.features, use_bias=not self.norm, kernel_init=init)(x)
         if self.norm:
             x = nn.LayerNorm(epsilon=1e-3)(x)
         if self.act:
@@ -87,7 +93,9 @@ class ConvDecoder(nn.Module):
         minres = (height // factor, width // factor)
         lead = features.shape[:-1]
         top = self.depth * 2 ** (self.stages - 1)
-        x = nn.Dense(int(np.prod(minres)) * top)(features.reshape((-1, features.shape[-1])))
+        # A plain Linear with the official default init, uniform fan-avg (spec §3.6).
+        dense = nn.Dense(int(np.prod(minres)) * top, kernel_init=fan_avg_init(1.0, "uniform"))
+        x = dense(features.reshape((-1, features.shape[-1])))
         x = x.reshape((-1, *minres, top))
         for i in reversed(range(self.stages - 1)):
             x = nn.ConvTranspose(self.depth * 2**i, (4, 4), strides=(2, 2), padding="SAME")(x)

@@ -48,9 +48,10 @@ class _LatentHeads(nn.Module):
         cfg = self.cfg
         latent = cfg.stoch * cfg.classes
         self.img_out = Dense(cfg.units)
-        self.img_stats = Dense(latent, norm=False, act=False)
+        # The *_stats layers keep the official Linear's default init, uniform fan-avg (spec §1.5).
+        self.img_stats = Dense(latent, norm=False, act=False, init="uniform")
         self.obs_out = Dense(cfg.units)
-        self.obs_stats = Dense(latent, norm=False, act=False)
+        self.obs_stats = Dense(latent, norm=False, act=False, init="uniform")
 
     def _logits(self, x: jax.Array) -> jax.Array:
         logits = x.reshape((*x.shape[:-1], self.cfg.stoch, self.cfg.classes))
@@ -106,6 +107,8 @@ class S3M(_LatentHeads):
             dt_min=cfg.ssm.dt_min,
             dt_max=cfg.ssm.dt_max,
             discretization=cfg.ssm.discretization,
+            c_init=cfg.ssm.c_init,
+            clip_eigs=cfg.ssm.clip_eigs,
         )
         self.out_proj = nn.Dense(cfg.deter, kernel_init=fan_avg_init(1.0))
         shape = (cfg.ssm.n_layers, cfg.ssm.state_size)

@@ -349,6 +349,7 @@ class _SSMFields:
             "dt_max": self.dt_max,
             "discretization": self.discretization,
             "c_init": self.c_init,
+            "clip_eigs": self.clip_eigs,
         }
 
 
@@ -357,6 +358,8 @@ class S5SSM(_SSMFields, nn.Module):
 
     Parameters (all float32):
         ``Lambda_re``, ``Lambda_im``: (P,) real / imaginary part of Λ (HiPPO-N, re = −0.5).
+            With ``clip_eigs`` the forward pass uses min(Re Λ, −1e-4) (S5's ``clip_eigs``), so
+            |Λ̄| < 1 and a long scan cannot blow up; off in R2I (``clip_eigs: False``).
         ``B``: (P, H, 2) [Re, Im] of B̃ = V⁻¹·B₀, B₀ real lecun_normal (fan_in P).
         ``C``: (H, P, 2) [Re, Im] of C̃ = C₀·V, with C₀ re/im each ~ N(0, 1/P) (S5 scale,
             ``c_init="s5"``, default) or ~ N(0, 1/(P·H)) (R2I's √H-smaller scale,
@@ -381,6 +384,7 @@ class S5SSM(_SSMFields, nn.Module):
     dt_max: float = 1e-1
     discretization: Discretization = "bilinear"
     c_init: Literal["s5", "r2i"] = "s5"
+    clip_eigs: bool = False
 
     @nn.compact
     def __call__(
@@ -430,6 +434,8 @@ class S5SSM(_SSMFields, nn.Module):
         D = self.param("D", nn.initializers.normal(stddev=1.0), (H,))
         log_step = self.param("log_step", log_step_init, (P,))
 
+        if self.clip_eigs:
+            lam_re = jnp.minimum(lam_re, -1e-4)
         Lambda = jax.lax.complex(lam_re, lam_im)
         B_tilde = jax.lax.complex(B[..., 0], B[..., 1])
         Lambda_bar, B_bar = discretize(Lambda, B_tilde, jnp.exp(log_step), self.discretization)
@@ -475,6 +481,7 @@ class SSMLayer(_SSMFields, nn.Module):
     dt_max: float = 1e-1
     discretization: Discretization = "bilinear"
     c_init: Literal["s5", "r2i"] = "s5"
+    clip_eigs: bool = False
 
     @nn.compact
     def __call__(
@@ -514,6 +521,7 @@ class SSMStack(_SSMFields, nn.Module):
     dt_max: float = 1e-1
     discretization: Discretization = "bilinear"
     c_init: Literal["s5", "r2i"] = "s5"
+    clip_eigs: bool = False
 
     @nn.compact
     def __call__(

@@ -73,6 +73,7 @@ class Learner:
         self.last_metrics: dict[str, float] = {}
         self.recent_skips: collections.deque[tuple[int, int]] = collections.deque()
         self.skip_warned = False
+        self.first_skip_warned = False
 
     # ------------------------------------------------------------------ env side
     def reset(self, obs: Any = None) -> None:
@@ -183,6 +184,21 @@ class Learner:
             self._watch_skips(steps, np.asarray(self.state.skipped) - skipped_before)
         return self.last_metrics
 
+    def _first_skip_message(self, dropped: int, steps: int) -> str:
+        """The once-per-run note on the first update skipped for non-finite values."""
+        ssm = self.config.world_model.ssm
+        hint = ""
+        if self.config.world_model.sequence_model == "s3m" and not ssm.clip_eigs:
+            hint = (
+                " With the paper's unconstrained Λ (clip_eigs=False) a positive Re(Λ) makes "
+                "|Λ̄| > 1 and a long scan can overflow; clip_eigs=True keeps Re(Λ) < 0."
+            )
+        return (
+            f"R2I skipped {dropped} of {steps} updates (the first this run) because their "
+            "losses or gradients were not finite; the parameters were left unchanged and "
+            f"train/skipped_updates counts such updates.{hint}"
+        )
+
     def _watch_skips(self, steps: int, skipped: np.ndarray) -> None:
         """Warn once when more than ``SKIP_WARN_FRACTION`` of the last ``SKIP_WINDOW`` updates
         were skipped for non-finite values (again only after the share fell back below it).
@@ -190,6 +206,10 @@ class Learner:
         ``skipped`` counts this call's dropped world-model, actor and critic updates; an update
         counts as skipped if any part was (at least ``max(skipped)`` of ``steps``).
         """
+        if int(np.max(skipped)) > 0 and not self.first_skip_warned:
+            self.first_skip_warned = True
+            message = self._first_skip_message(int(np.max(skipped)), steps)
+            warnings.warn(message, RuntimeWarning, stacklevel=3)
         recent = self.recent_skips
         recent.append((steps, int(np.max(skipped))))
         while sum(n for n, _ in recent) - recent[0][0] >= SKIP_WINDOW:

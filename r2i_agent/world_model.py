@@ -31,13 +31,18 @@ def encode_action(spec: ActionSpec, action: jax.Array) -> jax.Array:
     return action / sg(jnp.maximum(1.0, jnp.abs(action)))
 
 
-def _vector_input(key: ObsKey, value: jax.Array, lead: int) -> jax.Array:
-    """One non-image observation entry -> float32 (..., size): one-hot or symlog vector."""
+def _vector_input(
+    key: ObsKey, value: jax.Array, lead: int, symlog_onehot: bool = True
+) -> jax.Array:
+    """One non-image observation entry -> float32 (..., size): a symlog vector, or a one-hot,
+    symlogged too (0 or log 2) with ``symlog_onehot`` as the official code's ``symlog_inputs``
+    and ``symlog_mse`` do with every vector key (spec §3.1)."""
     batch_shape = value.shape[:lead]
     if key.kind == "onehot":
         value = value.reshape((*batch_shape, len(key.nvec))).astype(jnp.int32)
         parts = [jax.nn.one_hot(value[..., i], n) for i, n in enumerate(key.nvec)]
-        return jnp.concatenate(parts, -1)
+        onehot = jnp.concatenate(parts, -1)
+        return dists.symlog(onehot) if symlog_onehot else onehot
     return dists.symlog(value.reshape((*batch_shape, -1)).astype(jnp.float32))
 
 
@@ -50,15 +55,15 @@ def _image_input(key: ObsKey, value: jax.Array) -> jax.Array:
 
 
 def decoder_targets(
-    obs_spec: ObsSpec, obs: dict[str, jax.Array], lead: int
+    obs_spec: ObsSpec, obs: dict[str, jax.Array], lead: int, symlog_onehot: bool = True
 ) -> dict[str, jax.Array]:
-    """Targets the decoder regresses: symlog vectors, one-hots, images in [-0.5, 0.5]."""
+    """Targets the decoder regresses: symlog vectors, (symlog) one-hots, images in [-0.5, 0.5]."""
     targets = {}
     for key in obs_spec.keys:
         if key.kind == "image":
             targets[key.name] = _image_input(key, obs[key.name])
         else:
-            targets[key.name] = _vector_input(key, obs[key.name], lead)
+            targets[key.name] = _vector_input(key, obs[key.name], lead, symlog_onehot)
     return targets
 
 
@@ -92,7 +97,7 @@ class WorldModel(nn.Module):
         self.image_encoder = ConvEncoder(cfg.cnn_depth) if self.obs_spec.image_keys else None
         self.dynamics = make_sequence_model(cfg)
         self.vector_decoders = {
-            key.name: MLP(cfg.head_layers, cfg.head_units, out=key.size) for key in vec
+            key.name: MLP(cfg.decoder_layers, cfg.decoder_units, out=key.size) for key in vec
         }
         self.image_decoders = {
             key.name: ConvDecoder(key.image_hwc, cfg.cnn_depth) for key in self.obs_spec.image_keys
@@ -108,7 +113,11 @@ class WorldModel(nn.Module):
         """Observation dict with ``lead`` batch dims -> embedding (..., E)."""
         parts = []
         if self.vector_encoder is not None:
-            inputs = [_vector_input(k, obs[k.name], lead) for k in self.obs_spec.vector_keys]
+            symlog_onehot = self.cfg.symlog_onehot
+            inputs = [
+                _vector_input(k, obs[k.name], lead, symlog_onehot)
+                for k in self.obs_spec.vector_keys
+            ]
             parts.append(self.vector_encoder(jnp.concatenate(inputs, -1)))
         if self.image_encoder is not None:
             images = [_image_input(k, obs[k.name]) for k in self.obs_spec.image_keys]
@@ -226,7 +235,7 @@ def world_model_loss(
     feat = features(post, cfg.head_features)
     recon = wm.apply(params, feat, method=WorldModel.decode)
     reward_logits, cont_logit = wm.apply(params, feat, method=WorldModel.heads)
-    targets = decoder_targets(wm.obs_spec, obs, 2)
+    targets = decoder_targets(wm.obs_spec, obs, 2, cfg.symlog_onehot)
 
     terms: dict[str, jax.Array] = {}
     for key_spec in wm.obs_spec.keys:

@@ -385,19 +385,23 @@ def test_world_model_weight_decay_skips_norms_and_biases() -> None:
 
 
 def test_actor_critic_optimizers_match_numpy(s3m: Setup) -> None:
-    """Spec §3.11 / issue 3 §7: actor and critic use clip(ac_clip) -> Adam(ac_eps) -> -lr."""
+    """Spec §3.11 / issue 3 §7: actor and critic use clip(actor_clip / critic_clip) ->
+    Adam(ac_eps) -> -lr, each with its own clip (issue 19: mmaze clips them apart)."""
     ac = s3m.agent.config.actor_critic
     rng = np.random.default_rng(2)
     params = {"a": jnp.asarray(rng.normal(size=(5,)), jnp.float32)}
-    scales = (1e4, 1e-2, 50.0)  # first step clipped at ac_clip = 100
-    for tx, lr in ((s3m.agent.actor_tx, ac.actor_lr), (s3m.agent.critic_tx, ac.critic_lr)):
+    scales = (1e4, 1e-2, 50.0)  # first step clipped at 100
+    agent = Agent(s3m.agent.config.override(actor_clip=30.0, critic_clip=70.0),
+                  s3m.agent.obs_spec, s3m.agent.act_spec)  # fmt: skip
+    pairs = ((agent.actor_tx, ac.actor_lr, 30.0), (agent.critic_tx, ac.critic_lr, 70.0))
+    for tx, lr, clip in pairs:
         opt = tx.init(params)
         grads = [s * rng.normal(size=(5,)) for s in scales]
         got = []
         for g in grads:
             u, opt = tx.update({"a": jnp.asarray(g, jnp.float32)}, opt, params)
             got.append(np.asarray(u["a"]))
-        ref = np_adam([np_clip({"a": g}, ac.ac_clip)["a"] for g in grads], lr, ac.ac_eps)
+        ref = np_adam([np_clip({"a": g}, clip)["a"] for g in grads], lr, ac.ac_eps)
         np.testing.assert_allclose(np.stack(got), np.stack(ref), rtol=2e-4, atol=1e-12)
 
 

@@ -197,6 +197,11 @@ def test_default_preset_by_env_kind() -> None:
     unbuilt = R2I(EASY_ID, _init_setup_model=False)
     assert unbuilt.preset == "small-memory"
     assert unbuilt._config_data["world_model"]["units"] == 1024
+    # Issue 19: the BSuite ports declare their suite, and get the paper's BSuite agent.
+    assert default_preset(spaces.Discrete(4), spaces.Discrete(2), suite="bsuite") == "bsuite"
+    bsuite = R2I("MemoryLength-10", _init_setup_model=False)
+    assert bsuite.preset == "bsuite"
+    assert bsuite._config_data["actor_critic"]["policy_features"] == "output"
 
 
 def test_cpu_preset_note_is_shown_once(monkeypatch: pytest.MonkeyPatch, capsys: Any) -> None:

@@ -19,7 +19,7 @@ from r2i_agent.config import (
     get_preset,
 )
 
-ALL_PRESETS = ("small-memory", "popgym", "small", "medium-memory", "cpu")
+ALL_PRESETS = ("small-memory", "popgym", "bsuite", "small", "medium-memory", "cpu")
 
 # Paper Table 1 ("S3M size configurations"): h_t size, x_t size per layer, SSM layers, units.
 TABLE_1 = {
@@ -55,12 +55,13 @@ def test_popgym_preset_uses_pr4_sizes() -> None:
     wm, ac = cfg.world_model, cfg.actor_critic
     assert (wm.units, wm.ssm.state_size, wm.ssm.n_layers, wm.deter) == (1024, 512, 5, 512)
     assert (wm.encoder_layers, wm.encoder_units) == (1, 512)
+    assert (wm.decoder_layers, wm.decoder_units) == (1, 512)  # decoder.mlp_layers: 1
     assert (wm.head_layers, wm.head_units, ac.actor_layers, ac.actor_units) == (2, 512, 2, 512)
     assert ac.policy_features == "hidden"
     assert (cfg.batch_size, cfg.batch_length, cfg.train_ratio) == (4, 1024, 64)
 
 
-@pytest.mark.parametrize("name", ["small-memory", "popgym", "small", "medium-memory"])
+@pytest.mark.parametrize("name", ["small-memory", "popgym", "bsuite", "small", "medium-memory"])
 def test_table_2_shared_hyperparameters(name: str) -> None:
     """Paper Table 2 values shared by every domain (spec §2.1, §3.3-3.11)."""
     cfg = get_preset(name)
@@ -70,7 +71,8 @@ def test_table_2_shared_hyperparameters(name: str) -> None:
     assert wm.ssm.discretization == "bilinear"
     assert wm.reward_bins == 255 and wm.free_nats == 1.0
     assert wm.model_eps == 1e-8
-    assert ac.imag_horizon == 15 and ac.gamma == 0.997 and ac.lam == 0.95
+    assert ac.imag_horizon == 15 and ac.gamma == 1 - 1 / 333 and ac.lam == 0.95  # horizon 333
+    assert wm.ssm.c_init == "r2i" and not wm.ssm.clip_eigs and wm.symlog_onehot
     assert ac.slow_critic_fraction == 0.02 and ac.slow_critic_reg == 1.0  # EMA decay 0.98
     assert ac.retnorm_decay == 0.99 and (ac.retnorm_low, ac.retnorm_high) == (5.0, 95.0)
     assert ac.retnorm_max == 1.0
@@ -81,6 +83,8 @@ def test_table_2_shared_hyperparameters(name: str) -> None:
         assert (ac.actor_lr, ac.critic_lr, ac.entropy) == (1e-4, 1e-4, 1e-3)
         assert ac.policy_features == "full"
         assert (wm.encoder_layers, wm.encoder_units, wm.cnn_depth) == (4, 400, 48)
+        assert (wm.decoder_layers, wm.decoder_units) == (4, 400)
+        assert (ac.actor_clip, ac.critic_clip) == (200.0, 100.0)  # actor_opt.clip: 200 only
         assert (wm.head_layers, wm.head_units, ac.actor_layers, ac.actor_units) == (
             4,
             1024,
@@ -90,9 +94,47 @@ def test_table_2_shared_hyperparameters(name: str) -> None:
     else:
         assert (wm.dyn_scale, wm.rep_scale) == (0.5, 0.1)
         assert (wm.model_lr, wm.model_clip, wm.model_weight_decay) == (1e-4, 1000.0, 0.0)
-        assert (ac.actor_lr, ac.critic_lr, ac.entropy, ac.ac_clip) == (3e-5, 3e-5, 3e-4, 100.0)
-    if name != "small":  # Table 2: FIFO 1e7, batch 4 x 1024
-        assert (cfg.buffer_size, cfg.batch_size, cfg.batch_length) == (10_000_000, 4, 1024)
+        assert (ac.actor_lr, ac.critic_lr, ac.entropy) == (3e-5, 3e-5, 3e-4)
+        assert (ac.actor_clip, ac.critic_clip) == (100.0, 100.0)
+    # Table 2 "in all environments": FIFO 1e7, batch 4 x 1024 (issue 19 item 1 for "small").
+    assert (cfg.buffer_size, cfg.batch_size, cfg.batch_length) == (10_000_000, 4, 1024)
+
+
+def test_bsuite_and_small_presets_follow_the_paper_then_the_official_configs() -> None:
+    """Issue 19: BSuite's output-state policy (§4.1) with configs_backup's train_ratio and MLPs;
+    Small's dmc_proprio train_ratio and 5 x 1024 encoder/decoder."""
+    bsuite, small = get_preset("bsuite"), get_preset("small")
+    assert bsuite.actor_critic.policy_features == "output" and bsuite.train_ratio == 1024
+    wm = bsuite.world_model
+    assert (wm.units, wm.deter, wm.ssm.state_size, wm.ssm.n_layers) == (1024, 512, 512, 3)
+    assert (wm.encoder_layers, wm.encoder_units, wm.decoder_layers, wm.decoder_units) == (
+        5, 1024, 5, 1024,
+    )  # fmt: skip
+    wm = small.world_model
+    assert small.actor_critic.policy_features == "output" and small.train_ratio == 512
+    assert (wm.encoder_layers, wm.encoder_units, wm.decoder_layers, wm.decoder_units) == (
+        5, 1024, 5, 1024,
+    )  # fmt: skip
+    assert (wm.head_layers, wm.head_units, wm.cnn_depth) == (2, 512, 32)
+
+
+def test_a_config_saved_before_the_new_fields_rebuilds_the_same_model() -> None:
+    """Issue 19: dicts without c_init, clip_eigs, decoder_*, symlog_onehot, actor/critic clips
+    (model files of earlier versions) load with the values those models were built with."""
+    data = get_preset("medium-memory").to_dict()
+    for name in ("c_init", "clip_eigs"):
+        del data["world_model"]["ssm"][name]
+    for name in ("decoder_layers", "decoder_units", "symlog_onehot"):
+        del data["world_model"][name]
+    del data["actor_critic"]["actor_clip"], data["actor_critic"]["critic_clip"]
+    data["actor_critic"]["ac_clip"] = 200.0
+    old = R2IConfig.from_dict(data)
+    wm, ac = old.world_model, old.actor_critic
+    assert (wm.ssm.c_init, wm.ssm.clip_eigs, wm.symlog_onehot) == ("s5", False, False)
+    assert (wm.decoder_layers, wm.decoder_units) == (wm.head_layers, wm.head_units) == (4, 1024)
+    assert (ac.actor_clip, ac.critic_clip) == (200.0, 200.0)
+    new = get_preset("medium-memory")
+    assert R2IConfig.from_dict(new.to_dict()) == new
 
 
 def test_cpu_preset_is_small() -> None:

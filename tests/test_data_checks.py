@@ -19,6 +19,7 @@ import torch as th
 
 from r2i_agent import R2I
 from r2i_agent.checks import observation_problem
+from r2i_agent.config import get_preset
 from r2i_agent.train import SKIP_MIN_UPDATES, SKIP_WINDOW, Learner
 
 TINY: dict[str, Any] = dict(
@@ -127,6 +128,7 @@ def test_observation_problem_per_space() -> None:
 def test_many_skipped_updates_warn_once_with_the_likely_cause() -> None:
     learner = Learner.__new__(Learner)  # only the watch's own state
     learner.recent_skips, learner.skip_warned = __import__("collections").deque(), False
+    learner.first_skip_warned = True  # the once-per-run note has its own test
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         for _ in range(SKIP_MIN_UPDATES - 1):
@@ -142,6 +144,30 @@ def test_many_skipped_updates_warn_once_with_the_likely_cause() -> None:
             learner._watch_skips(1, np.array([0, 0, 1]))
     assert len(caught) == 2
     assert sum(n for n, _ in learner.recent_skips) <= SKIP_WINDOW
+
+
+def test_the_first_skipped_update_is_reported_once_with_the_eigenvalue_clip() -> None:
+    """Issue 19: with the paper's unconstrained Λ the first skip names ``clip_eigs``."""
+    learner = Learner.__new__(Learner)
+    learner.recent_skips, learner.skip_warned = __import__("collections").deque(), False
+    learner.first_skip_warned = False
+    learner.config = get_preset("small-memory")
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        learner._watch_skips(4, np.zeros(3, int))
+        assert caught == []
+        learner._watch_skips(4, np.array([1, 0, 0]))
+        learner._watch_skips(4, np.array([2, 0, 0]))
+    assert len(caught) == 1
+    message = str(caught[0].message)
+    assert "skipped 1 of 4 updates (the first this run)" in message and "clip_eigs=True" in message
+    learner = Learner.__new__(Learner)
+    learner.recent_skips, learner.skip_warned = __import__("collections").deque(), False
+    learner.first_skip_warned = False
+    learner.config = get_preset("small-memory").override(clip_eigs=True)
+    with pytest.warns(RuntimeWarning, match="the first this run") as record:
+        learner._watch_skips(1, np.array([0, 1, 0]))
+    assert "clip_eigs" not in str(record[0].message)
 
 
 def test_skipped_updates_during_learn_warn(monkeypatch: pytest.MonkeyPatch) -> None:

@@ -557,3 +557,23 @@ def test_layer_and_defaults():
         layer.apply(params, u, mode="convolution")
     with pytest.raises(ValueError):
         jax.eval_shape(S5SSM(state_size=10, n_blocks=4).init, jax.random.key(0), u)
+
+
+def test_clip_eigs_keeps_a_long_scan_finite() -> None:
+    """Issue 19: with Re Λ driven positive (as an unconstrained update can) a 1024-step scan
+    overflows; ``clip_eigs`` (S5's min(Re Λ, -1e-4)) keeps it finite, and at the HiPPO init
+    (Re Λ = -0.5) it changes nothing."""
+    P, H, T = 8, 4, 1024
+    u = jnp.ones((1, T, H), jnp.float32)
+    outputs = {}
+    for clip in (False, True):
+        module = S5SSM(state_size=P, n_blocks=1, clip_eigs=clip)
+        params = module.init(jax.random.key(0), u)
+        y_init, _ = module.apply(params, u)
+        grown = jax.tree.map(lambda x: x, params)
+        grown["params"]["Lambda_re"] = jnp.full((P,), 0.5, jnp.float32)
+        grown["params"]["log_step"] = jnp.full((P,), np.log(0.1), jnp.float32)
+        y, xs = module.apply(grown, u)
+        outputs[clip] = (np.asarray(y_init), bool(np.all(np.isfinite(np.asarray(xs)))))
+    np.testing.assert_array_equal(outputs[False][0], outputs[True][0])
+    assert not outputs[False][1] and outputs[True][1]

@@ -42,6 +42,8 @@ def wm_config(sequence_model: str) -> WorldModelConfig:
         ssm=SSMConfig(n_layers=L, state_size=P, n_blocks=8),
         encoder_layers=1,
         encoder_units=16,
+        decoder_layers=1,
+        decoder_units=16,
         head_layers=1,
         head_units=16,
     )
@@ -434,7 +436,8 @@ def tree_norm(tree: Any) -> jax.Array:
 
 def test_dict_observation_loss_terms() -> None:
     """Spec §3.5 with a Dict observation: one decoder term per key; Discrete/MultiDiscrete
-    targets are one-hot vectors (plain squared error summed), vectors symlog."""
+    targets are one-hot vectors, symlogged like the vectors (0 or log 2) as in the official code
+    (issue 19; ``symlog_onehot``), with the squared error summed."""
     space = spaces.Dict(
         {
             "vec": spaces.Box(-1.0, 1.0, (OBS,), np.float32),
@@ -463,8 +466,10 @@ def test_dict_observation_loss_terms() -> None:
     recon = {k: np.asarray(v, np.float64) for k, v in model.decode(model.params, feat).items()}
     targets = {
         "vec": np_symlog(batch["vec"]),
-        "cat": np.eye(4)[batch["cat"]],
-        "md": np.concatenate([np.eye(2)[batch["md"][..., 0]], np.eye(3)[batch["md"][..., 1]]], -1),
+        "cat": np_symlog(np.eye(4)[batch["cat"]]),
+        "md": np_symlog(
+            np.concatenate([np.eye(2)[batch["md"][..., 0]], np.eye(3)[batch["md"][..., 1]]], -1)
+        ),
     }
     for name, target in targets.items():
         ref = np.sum((recon[name] - target) ** 2, -1).mean()

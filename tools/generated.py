@@ -239,8 +239,16 @@ def studies_table(for_docs: bool = False) -> str:
 
 # ------------------------------------------------------------------------------ the blocks
 
+def presets_table() -> str:
+    """The README's "Paper presets" table, from ``r2i_agent.config.PRESETS`` (issue 19)."""
+    from r2i_agent.preset_table import presets_table as table
+
+    return table()
+
+
 BLOCKS: list[tuple[str, str, Callable[[], str]]] = [
     ("README.md", "status", status_table),
+    ("README.md", "presets", presets_table),
     ("docs/environments.md", "envs", env_table),
     ("benchmarks/README.md", "studies", studies_table),
     ("docs/benchmarks.md", "studies", lambda: studies_table(for_docs=True)),

@@ -31,7 +31,10 @@ class BsuiteChainEnv(EdgeGuard, gym.Env[np.ndarray, int]):
     this port does not).
     """
 
-    metadata: ClassVar[dict[str, Any]] = {"render_modes": ["rgb_array"], "render_fps": 4}
+    # ``r2i_suite``: R2I's default preset for these envs is "bsuite" (paper §4.1).
+    metadata: ClassVar[dict[str, Any]] = {
+        "render_modes": ["rgb_array"], "render_fps": 4, "r2i_suite": "bsuite",
+    }  # fmt: skip
     action_space: spaces.Discrete
     observation_space: spaces.Box
     _render_cell = 8
