@@ -239,6 +239,7 @@ def studies_table(for_docs: bool = False) -> str:
 
 # ------------------------------------------------------------------------------ the blocks
 
+
 def presets_table() -> str:
     """The README's "Paper presets" table, from ``r2i_agent.config.PRESETS`` (issue 19)."""
     from r2i_agent.preset_table import presets_table as table
