@@ -11,7 +11,9 @@ import pytest
 from tests._bench import ROOT
 
 RESULTS = ROOT / "benchmarks" / "results"
-STUDIES = sorted(p for p in RESULTS.iterdir() if p.is_dir())
+STUDIES = sorted(
+    p for p in RESULTS.iterdir() if p.is_dir() and any(p.iterdir())
+)  # git has no empty dirs
 HEADINGS = ("**Question.**", "**Command.**", "**Commit.**", "**Verdict.**")
 
 
