@@ -60,19 +60,20 @@ class WorldModelConfig:
     symlog_onehot: bool = True
     head_layers: int = 2  # reward and continue MLPs
     # Inputs of the decoder, reward and continue heads: "output" (z, h) as in DreamerV3 and
-    # R2I, or "full" (z, h, x), which also exposes the SSM states (see benchmarks/README.md).
+    # R2I, or "full" (z, h, x), which also exposes the SSM states (benchmarks/results/xor_probe).
     head_features: Literal["output", "full"] = "output"
     head_units: int = 512
     # "twohot" (DreamerV3/R2I: 255 bins, linear in symlog space) or "symlog_mse" (one output,
-    # regressed onto symlog(r)); see benchmarks/README.md for when the latter learns faster.
+    # regressed onto symlog(r)); benchmarks/results/xor_probe says when it learns faster.
     reward_head: Literal["twohot", "symlog_mse"] = "twohot"
     reward_bins: int = 255
     # Init scale of the reward head's output layer: 0 = zeros (DreamerV3, R2I). A zero output
-    # layer is a saddle for rewards that are an XOR of features (benchmarks/README.md).
+    # layer is a saddle for rewards that are an XOR of features (results/memory_diagnosis).
     reward_outscale: float = 0.0
     # > 0 (symlog_mse only): the head regresses symlog(r) / s, s = max(EMA of the batches' RMS
     # of symlog(r), this floor), and predicts s * out. Adam's step noise on an O(1)-scaled output
-    # swamps rewards of ±1/48 (RepeatPrevious-Easy) but not ±1 (benchmarks/README.md); 0 = off.
+    # swamps rewards of ±1/48 (RepeatPrevious-Easy) but not ±1 (results/memory_diagnosis);
+    # 0 = off.
     reward_norm_floor: float = 0.0
     dyn_scale: float = 0.5
     rep_scale: float = 0.1
@@ -454,7 +455,7 @@ def _cpu() -> R2IConfig:
     """Small enough to learn the short BSuite/POPGym memory tasks on 2 CPU cores in minutes.
 
     Beyond the smaller sizes it departs from the paper's world-model loss where the memory
-    tasks need it (benchmarks/README.md, "memory_diagnosis.py"): the heads read (z, h, x), the
+    tasks need it (benchmarks/results/memory_diagnosis/README.md): the heads read (z, h, x), the
     reward head is a symlog-MSE regressor with a random (not zero) output init and targets
     normalised by a running RMS (``reward_norm_floor``), KL_rep is off and KL_dyn trains the
     prior head only. With DreamerV3's loss the world model does not learn MemoryLength-10's
@@ -465,7 +466,7 @@ def _cpu() -> R2IConfig:
     imagines 3 steps instead of the paper's 15. With 15 steps and a 1-layer actor reading
     (z, x) at lr 1e-4 (this preset's earlier settings) the policy trailed the world model's
     own choice by 15-20 points on RepeatPrevious-Easy and stalled near a return of 0.55; with
-    these it reaches 0.89 after 20k env steps (benchmarks/README.md, "core_curve.py").
+    these it reaches 0.89 after 20k env steps (benchmarks/results/core_curve/README.md).
 
     Its 16 x 64 windows are a floor: with ``window_episodes=2`` the face lengthens them to hold
     two of the env's longest episodes (``R2IConfig.fit_window``: 512 x 2 for RepeatPrevious-

@@ -21,7 +21,7 @@ LEGEND = {
     "dmc": "official `dmc_proprio` config",
     "mm": "official `mmaze` config",
     "code": "official code (configs.yaml defaults, mimo.py, nets.py)",
-    "cpu": "ours, measured (benchmarks/README.md)",
+    "cpu": "ours, measured (benchmarks/results/, docs: R2I and the paper)",
 }
 
 Cell = Callable[[R2IConfig], object]
