@@ -620,9 +620,10 @@ def comma_list(text: str) -> list[str]:
 
 
 def seed_arg(text: str) -> int | list[int]:
-    """``--seeds``: ``"3"`` is a count (seeds 0, 1, 2); ``"1,2"`` names the seeds."""
+    """``--seeds``: ``"3"`` is a count (seeds 0, 1, 2); ``"1,2"`` names the seeds, and ``"2,"``
+    names seed 2 alone."""
     try:
-        return [int(s) for s in text.split(",")] if "," in text else int(text)
+        return [int(s) for s in text.split(",") if s] if "," in text else int(text)
     except ValueError:
         raise argparse.ArgumentTypeError(
             f"--seeds takes a count or a list like 1,2, not {text!r}"
@@ -634,7 +635,7 @@ def add_run_arguments(parser: argparse.ArgumentParser, train_ratio_default: str)
     ``--agents`` (agent benchmarks)."""
     parser.add_argument("--out", default=None, help="default: benchmarks/results/<script name>")
     parser.add_argument("--steps", type=int, default=None, help="env-step budget per run")
-    help = "K: seeds 0 .. K-1; or a comma-separated list of seeds, such as 1,2"
+    help = "K: seeds 0 .. K-1; or a comma-separated list of seeds, such as 1,2 (or 2, alone)"
     parser.add_argument("--seeds", type=seed_arg, default=None, help=help)
     help = f"R2I replayed steps per env step ({train_ratio_default})"
     parser.add_argument("--r2i-train-ratio", type=float, default=None, help=help)

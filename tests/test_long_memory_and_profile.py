@@ -159,3 +159,13 @@ def test_construction_table_groups_runs_by_preset_and_cache(tmp_path: pathlib.Pa
     assert "| cpu | cold | 9.0 | 6.6 | - |" in table
     construction.plot(result, tmp_path / "c.png")
     assert (tmp_path / "c.png").stat().st_size > 0
+
+
+def test_seeds_argument_takes_a_count_or_a_list(long_memory: ModuleType) -> None:
+    """``--seeds 3`` is seeds 0-2; ``1,2`` names seeds; ``2,`` names seed 2 alone."""
+    common = long_memory.common
+    assert common.seed_arg("3") == 3
+    assert common.seed_arg("1,2") == [1, 2]
+    assert common.seed_arg("2,") == [2]
+    with pytest.raises(Exception, match="count or a list"):
+        common.seed_arg("two")
