@@ -213,7 +213,10 @@ class R2I(ConstructionMixin, PersistenceMixin, BaseAlgorithm):
 
     @property
     def learner(self) -> Learner:
-        """The core training loop this face drives (its replay, train state and counters)."""
+        """The core training loop this face drives (its replay, train state and counters).
+
+        Its ``state`` is the live train state, which the next train step donates (deletes):
+        keep :attr:`train_state`, a copy, rather than ``learner.state``."""
         if self._learner is None:
             raise RuntimeError(
                 "The model is not set up yet (constructed with _init_setup_model=False)."
