@@ -19,7 +19,9 @@ import numpy as np
 from r2i_agent import R2I
 from r2i_agent.runtime import enable_compilation_cache
 
-TINY = dict(units=16, encoder_units=16, head_units=16, actor_units=16, state_size=8)
+TINY = dict(
+    units=16, encoder_units=16, head_units=16, actor_units=16, state_size=8, n_layers=1, deter=16
+)
 
 
 def digest(tree) -> str:

@@ -25,7 +25,9 @@ import numpy as np  # noqa: E402
 from r2i_agent.runtime import enable_compilation_cache  # noqa: E402
 
 # One config for every check here, so that the persistent XLA cache compiles each step once.
-TINY = dict(units=16, encoder_units=16, head_units=16, actor_units=16, state_size=8)
+TINY = dict(
+    units=16, encoder_units=16, head_units=16, actor_units=16, state_size=8, n_layers=1, deter=16
+)
 SHAPE = dict(batch_size=4, batch_length=16)
 
 

@@ -225,7 +225,9 @@ def test_disk_replay_benchmark_quick(tmp_path):
 
 # --------------------------------------------------------------------------- the R2I face
 
-TINY = dict(units=16, encoder_units=16, head_units=16, actor_units=16, state_size=8)
+TINY = dict(
+    units=16, encoder_units=16, head_units=16, actor_units=16, state_size=8, n_layers=1, deter=16
+)
 
 
 def test_r2i_replay_dir_is_resumed_by_load(tmp_path):
