@@ -661,15 +661,16 @@ def run(
     baseline: str | None = None,
     calls: int | None = None,
     command: str | None = None,
-    name: str = "speed",
+    stem: str = "speed",
 ) -> dict[str, Any]:
-    """Run plan ``mode`` ("quick", "full", "gpu", "cpu", "tiny"); write ``<name>.json`` and
-    ``<name>.png`` (speed.json and speed.png by default).
+    """Run plan ``mode`` ("quick", "full", "gpu", "cpu", "tiny"); write ``<stem>.json`` and
+    ``<stem>.png`` (speed.json and speed.png by default).
 
     ``baseline``: a git revision whose train step is timed against this tree's first
     (:func:`baseline_train_steps`, ``calls`` steps per repeat); speed.json is written after
     every shape of that part (``"partial": true`` until the whole run is done)."""
-    json_path = pathlib.Path(out_dir) / f"{name}.json"
+    json_path = pathlib.Path(out_dir) / f"{stem}.json"
+    png_path = json_path.with_suffix(".png")
     out = pathlib.Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     repeats = repeats or REPEATS[mode]
@@ -771,7 +772,7 @@ def run(
     result["load_average_end"] = load_average()
     result["partial"] = False
     write_json(json_path, result)
-    plot(result, out / f"{name}.png")
+    plot(result, png_path)
     return result
 
 
