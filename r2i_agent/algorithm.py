@@ -43,7 +43,7 @@ from stable_baselines3.common.utils import set_random_seed as sb3_set_random_see
 
 from r2i_agent import budget, distributed
 from r2i_agent.agent import TrainState
-from r2i_agent.checks import check_observations
+from r2i_agent.checks import carry_from_state, check_observations, episode_starts
 from r2i_agent.config import R2IConfig
 from r2i_agent.construction import (
     CnnPolicy,
@@ -509,8 +509,8 @@ class R2I(ConstructionMixin, PersistenceMixin, BaseAlgorithm):
             }
             is_first = np.ones(n, bool)
         else:
-            carry = self._carry_from_state(state, n)
-            is_first = _episode_starts(episode_start, n)
+            carry = carry_from_state(state, self._state_keys, self._carry_template, n)
+            is_first = episode_starts(episode_start, n)
         if deterministic:
             key = self._deterministic_key
         else:
@@ -562,29 +562,6 @@ class R2I(ConstructionMixin, PersistenceMixin, BaseAlgorithm):
         obs = {name: np.asarray(value, dtypes[name]) for name, value in obs.items()}
         return obs, vectorized, len(next(iter(obs.values())))
 
-    def _carry_from_state(self, state: Any, n: int) -> dict[str, np.ndarray]:
-        keys = self._state_keys
-        if not isinstance(state, tuple | list) or len(state) != len(keys):
-            raise ValueError(
-                f"state must be the tuple predict() returned, ({', '.join(keys)}); got "
-                f"{type(state).__name__}"
-                + (f" of length {len(state)}" if isinstance(state, tuple | list) else "")
-                + ". Pass state=None to start from the initial state."
-            )
-        carry = {}
-        for key, value in zip(keys, state):
-            like = self._carry_template[key]
-            value = np.asarray(value)
-            want = (n, *like.shape[1:])
-            if value.shape != want:
-                raise ValueError(
-                    f"state entry {key!r} has shape {value.shape}, expected {want} for {n} "
-                    "observation(s). Pass the state the previous predict() returned for the "
-                    "same number of envs, or state=None."
-                )
-            carry[key] = value.astype(like.dtype, copy=False)
-        return carry
-
     def __repr__(self) -> str:
         preset, n_envs = getattr(self, "preset", "?"), getattr(self, "n_envs", "?")
         return f"R2I(preset={preset!r}, n_envs={n_envs})"
@@ -601,14 +578,3 @@ def train_log_key(metric: str) -> str:
     if metric.startswith("loss/"):
         return f"train/{metric[len('loss/') :].replace('/', '_')}_loss"
     return f"train/{metric.replace('/', '_')}"
-
-
-def _episode_starts(episode_start: Any, n: int) -> np.ndarray:
-    if episode_start is None:
-        return np.zeros(n, bool)
-    starts = np.asarray(episode_start).astype(bool).reshape(-1)
-    if starts.size == 1:
-        return np.full(n, bool(starts[0]))
-    if starts.size != n:
-        raise ValueError(f"episode_start has {starts.size} entries for {n} observation(s).")
-    return starts

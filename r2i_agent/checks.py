@@ -17,7 +17,14 @@ from typing import Any
 import numpy as np
 from gymnasium import spaces
 
-__all__ = ["check_finite_tree", "check_observations", "check_rewards", "observation_problem"]
+__all__ = [
+    "carry_from_state",
+    "check_finite_tree",
+    "check_observations",
+    "check_rewards",
+    "episode_starts",
+    "observation_problem",
+]
 
 _ADVICE = (
     "R2I stops rather than store it, since one such value in replay would spoil every batch "
@@ -115,3 +122,45 @@ def check_finite_tree(groups: Mapping[str, Mapping[str, Any]], source: str) -> N
                     "(NaN or inf). The file is corrupt, or was saved from a diverged model; "
                     "R2I refuses it rather than run on NaN weights."
                 )
+
+
+# ------------------------------------------------------------------- predict's recurrent state
+
+
+def carry_from_state(
+    state: Any, keys: tuple[str, ...], template: Mapping[str, np.ndarray], n: int
+) -> dict[str, np.ndarray]:
+    """``predict``'s ``state`` (the tuple it returned, one array per carry key) -> the policy
+    carry for ``n`` observations, or a ``ValueError`` saying what to pass instead."""
+    if not isinstance(state, tuple | list) or len(state) != len(keys):
+        raise ValueError(
+            f"state must be the tuple predict() returned, ({', '.join(keys)}); got "
+            f"{type(state).__name__}"
+            + (f" of length {len(state)}" if isinstance(state, tuple | list) else "")
+            + ". Pass state=None to start from the initial state."
+        )
+    carry = {}
+    for key, value in zip(keys, state):
+        like = template[key]
+        value = np.asarray(value)
+        want = (n, *like.shape[1:])
+        if value.shape != want:
+            raise ValueError(
+                f"state entry {key!r} has shape {value.shape}, expected {want} for {n} "
+                "observation(s). Pass the state the previous predict() returned for the "
+                "same number of envs, or state=None."
+            )
+        carry[key] = value.astype(like.dtype, copy=False)
+    return carry
+
+
+def episode_starts(episode_start: Any, n: int) -> np.ndarray:
+    """``predict``'s ``episode_start`` (None, one flag, or one per observation) -> (n,) bool."""
+    if episode_start is None:
+        return np.zeros(n, bool)
+    starts = np.asarray(episode_start).astype(bool).reshape(-1)
+    if starts.size == 1:
+        return np.full(n, bool(starts[0]))
+    if starts.size != n:
+        raise ValueError(f"episode_start has {starts.size} entries for {n} observation(s).")
+    return starts

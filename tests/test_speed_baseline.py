@@ -2,7 +2,9 @@
 
 The baseline here is HEAD itself (any commit would do; HEAD keeps the test independent of the
 history), installed into a temporary folder, so no timing or ratio is checked: only that each
-worker imports its own copy and that the records, tables and plot come out.
+worker imports its own copy and that the records, tables and plot come out. The two tests
+that compile a train step in two worker processes each are ``slow`` (minutes on 2 cores):
+``pytest -m slow tests/test_speed_baseline.py``.
 """
 
 from __future__ import annotations
@@ -43,6 +45,7 @@ def test_installed_head_is_imported_from_its_site_folder(speed: Any, head: dict)
     assert here == (ROOT / "r2i_agent" / "__init__.py").resolve()
 
 
+@pytest.mark.slow
 def test_train_step_against_the_baseline(speed: Any, head: dict) -> None:
     (rec,) = speed.baseline_train_steps("tiny", head, repeats=2, calls=1)
     assert (rec["setting"], rec["batch_size"], rec["batch_length"]) == ("tiny", 2, 4)
@@ -67,6 +70,7 @@ def test_a_task_a_version_cannot_build_is_unsupported(speed: Any, head: dict) ->
         assert "no_such_field" in sides[label]["unsupported"]
 
 
+@pytest.mark.slow
 def test_throughput_tiny(tmp_path: pathlib.Path) -> None:
     throughput = load_benchmark("throughput")
     result = throughput.run("tiny", tmp_path, baseline="HEAD")
