@@ -7,6 +7,7 @@ own, measured departures. ``tools/generated.py`` writes :func:`presets_table` in
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 
 from r2i_agent.config import PRESETS, R2IConfig
@@ -26,46 +27,57 @@ LEGEND = {
 
 Cell = Callable[[R2IConfig], object]
 
+
+def _field(config: R2IConfig, name: str) -> object:
+    """A config field by its (tree-unique) name."""
+    for part in (config, config.world_model, config.world_model.ssm, config.actor_critic):
+        if name in {f.name for f in dataclasses.fields(part)}:
+            return getattr(part, name)
+    raise KeyError(name)
+
+
+def _join(*names: str, sep: str = " x ") -> Cell:
+    """A cell showing the named fields joined by ``sep`` (numbers in their shortest form)."""
+
+    def cell(config: R2IConfig) -> str:
+        values = (_field(config, name) for name in names)
+        return sep.join(f"{v:g}" if isinstance(v, float) else str(v) for v in values)
+
+    return cell
+
+
 # (row label, the value shown, the default source of the row).
 ROWS: list[tuple[str, Cell, str]] = [
-    ("S3M width H", lambda c: c.world_model.units, "T1"),
-    ("h_t size", lambda c: c.world_model.deter, "T1"),
-    ("x_t size per layer P", lambda c: c.world_model.ssm.state_size, "T1"),
-    ("SSM layers", lambda c: c.world_model.ssm.n_layers, "T1"),
-    ("HiPPO blocks, Δ range", lambda c: f"{c.world_model.ssm.n_blocks}, "
-     f"[{c.world_model.ssm.dt_min:g}, {c.world_model.ssm.dt_max:g}]", "T2"),
-    ("discretisation", lambda c: c.world_model.ssm.discretization, "T2"),
+    ("S3M width H", _join("units"), "T1"),
+    ("h_t size", _join("deter"), "T1"),
+    ("x_t size per layer P", _join("state_size"), "T1"),
+    ("SSM layers", _join("n_layers"), "T1"),
+    ("HiPPO blocks, Δ min, max", _join("n_blocks", "dt_min", "dt_max", sep=", "), "T2"),
+    ("discretisation", _join("discretization"), "T2"),
     ("C̃ init std", lambda c: {"r2i": "1/√(PH)", "s5": "1/√P"}[c.world_model.ssm.c_init], "code"),
     ("Re Λ clip", lambda c: "on" if c.world_model.ssm.clip_eigs else "off", "code"),
-    ("latents", lambda c: f"{c.world_model.stoch} x {c.world_model.classes}", "T2"),
-    ("encoder MLP", lambda c: f"{c.world_model.encoder_layers} x "
-     f"{c.world_model.encoder_units}", "pop"),
-    ("decoder MLP", lambda c: f"{c.world_model.decoder_layers} x "
-     f"{c.world_model.decoder_units}", "pop"),
-    ("reward, cont heads", lambda c: f"{c.world_model.head_layers} x "
-     f"{c.world_model.head_units}", "pop"),
-    ("CNN depth", lambda c: c.world_model.cnn_depth, "code"),
+    ("latents", _join("stoch", "classes"), "T2"),
+    ("encoder MLP", _join("encoder_layers", "encoder_units"), "pop"),
+    ("decoder MLP", _join("decoder_layers", "decoder_units"), "pop"),
+    ("reward, cont heads", _join("head_layers", "head_units"), "pop"),
+    ("CNN depth", _join("cnn_depth"), "code"),
     ("symlog one-hots", lambda c: "yes" if c.world_model.symlog_onehot else "no", "code"),
-    ("head inputs", lambda c: c.world_model.head_features, "code"),
-    ("reward head", lambda c: c.world_model.reward_head, "code"),
-    ("KL dyn / rep, free nats", lambda c: f"{c.world_model.dyn_scale} / "
-     f"{c.world_model.rep_scale}, {c.world_model.free_nats:g}", "T2"),
-    ("model lr / clip / wd", lambda c: f"{c.world_model.model_lr:g} / "
-     f"{c.world_model.model_clip:g} / {c.world_model.model_weight_decay:g}", "T2"),
-    ("batch", lambda c: f"{c.batch_size} x {c.batch_length}", "T2"),
+    ("head inputs", _join("head_features"), "code"),
+    ("reward head", _join("reward_head"), "code"),
+    ("KL dyn / rep / free nats", _join("dyn_scale", "rep_scale", "free_nats", sep=" / "), "T2"),
+    ("model lr / clip / wd",
+     _join("model_lr", "model_clip", "model_weight_decay", sep=" / "), "T2"),
+    ("batch", _join("batch_size", "batch_length"), "T2"),
     ("replay (FIFO)", lambda c: f"{c.buffer_size:.0e}".replace("e+0", "e"), "T2"),
-    ("train_ratio", lambda c: f"{c.train_ratio:g}", "pop"),
-    ("policy input", lambda c: c.actor_critic.policy_features, "§4"),
-    ("actor, critic MLPs", lambda c: f"{c.actor_critic.actor_layers} x "
-     f"{c.actor_critic.actor_units}", "pop"),
-    ("actor / critic lr", lambda c: f"{c.actor_critic.actor_lr:g} / "
-     f"{c.actor_critic.critic_lr:g}", "T2"),
-    ("actor / critic clip", lambda c: f"{c.actor_critic.actor_clip:g} / "
-     f"{c.actor_critic.critic_clip:g}", "T2"),
-    ("entropy", lambda c: f"{c.actor_critic.entropy:g}", "T2"),
-    ("γ, λ", lambda c: f"{c.actor_critic.gamma:.6g}, {c.actor_critic.lam:g}", "code"),
-    ("imagination horizon, starts", lambda c: f"{c.actor_critic.imag_horizon}, "
-     f"{c.actor_critic.imag_starts or 'all'}", "T2"),
+    ("train_ratio", _join("train_ratio"), "pop"),
+    ("policy input", _join("policy_features"), "§4"),
+    ("actor, critic MLPs", _join("actor_layers", "actor_units"), "pop"),
+    ("actor / critic lr", _join("actor_lr", "critic_lr", sep=" / "), "T2"),
+    ("actor / critic clip", _join("actor_clip", "critic_clip", sep=" / "), "T2"),
+    ("entropy", _join("entropy"), "T2"),
+    ("γ, λ", _join("gamma", "lam", sep=", "), "code"),
+    ("imagination horizon, starts",
+     lambda c: f"{c.actor_critic.imag_horizon}, {c.actor_critic.imag_starts or 'all'}", "T2"),
 ]  # fmt: skip
 
 # Where a preset's value has another source than its row's default: (preset, row) -> key.
@@ -77,7 +89,7 @@ SOURCES: dict[tuple[str, str], str] = {
     )},
     **{("medium-memory", row): "mm" for row in (
         "encoder MLP", "decoder MLP", "reward, cont heads", "actor, critic MLPs", "CNN depth",
-        "KL dyn / rep, free nats", "model lr / clip / wd", "actor / critic lr",
+        "KL dyn / rep / free nats", "model lr / clip / wd", "actor / critic lr",
         "actor / critic clip", "entropy",
     )},
     ("medium-memory", "train_ratio"): "mm",

@@ -261,3 +261,20 @@ def test_other_invalid_values_raise_value_error(overrides: dict[str, Any]) -> No
     except ValueError:
         return
     raise AssertionError(f"{overrides} was accepted")
+
+
+def test_presets_table_reads_every_preset_and_names_each_source() -> None:
+    """Issue 19: the README table has a column per preset, its values are the presets' own, and
+    every cell carries a source from the legend (the cpu preset's departures marked ``cpu``)."""
+    from r2i_agent.preset_table import LEGEND, presets_table
+
+    lines = presets_table().splitlines()
+    header = lines[0].split(" | ")
+    assert len(header) == len(PRESETS) + 1 and all(f"`{n}`" in lines[0] for n in PRESETS)
+    rows = {line.split(" | ")[0].lstrip("| "): line for line in lines[3:] if line.startswith("|")}
+    assert "4 x 1024 <sup>T2</sup>" in rows["batch"] and "16 x 64 <sup>cpu</sup>" in rows["batch"]
+    assert "5 x 1024 <sup>bs</sup>" in rows["decoder MLP"]
+    assert "200 / 100 <sup>mm</sup>" in rows["actor / critic clip"]
+    for line in rows.values():
+        cells = line.strip("|").split(" | ")[1:]
+        assert all(cell.split("<sup>")[1].split("</sup>")[0] in LEGEND for cell in cells), line
