@@ -53,6 +53,12 @@ Mode = Literal["parallel", "sequential", "step"]
 Discretization = Literal["bilinear", "zoh"]
 _MODES = ("parallel", "sequential", "step")
 
+# The SSM's two projections, B̄u and C̃x, run in full float32 on every backend: on recent NVIDIA
+# GPUs XLA's default float32 matmul is TF32 (a 10-bit mantissa), and B̄u feeds a recurrence of
+# up to 1024 steps. The MLPs, heads and GLU keep the backend's default (TF32 allowed), as
+# DreamerV3 and R2I train them in reduced precision anyway. On a CPU both are plain float32.
+SSM_PRECISION = jax.lax.Precision.HIGHEST
+
 
 # --------------------------------------------------------------------------------------------
 # Initialisation (HiPPO-N, block-diagonal) -- Appendix B; spec §1.3
@@ -442,7 +448,7 @@ class S5SSM(_SSMFields, nn.Module):
 
         # Bu via one real matmul: u @ [Re B̄ᵀ | Im B̄ᵀ] -> (..., 2P).
         w_in = jnp.concatenate([B_bar.real.T, B_bar.imag.T], axis=1).astype(u.dtype)
-        bu_ri = u @ w_in
+        bu_ri = jnp.matmul(u, w_in, precision=SSM_PRECISION)
         bu = jax.lax.complex(bu_ri[..., :P], bu_ri[..., P:])
 
         seq_shape = u.shape[:-1]  # (..., T) or (...) in step mode
@@ -463,7 +469,8 @@ class S5SSM(_SSMFields, nn.Module):
 
         # y = Re(C̃ x) + D ⊙ u via one real matmul: [Re x | Im x] @ [Re C̃ᵀ ; −Im C̃ᵀ].
         w_out = jnp.concatenate([C[..., 0].T, -C[..., 1].T], axis=0).astype(u.dtype)
-        y = jnp.concatenate([xs.real, xs.imag], axis=-1).astype(u.dtype) @ w_out + D * u
+        x_ri = jnp.concatenate([xs.real, xs.imag], axis=-1).astype(u.dtype)
+        y = jnp.matmul(x_ri, w_out, precision=SSM_PRECISION) + D * u
         return y, xs
 
 

@@ -11,6 +11,8 @@ References are written here in float64 numpy, independent of the code under test
 
 from __future__ import annotations
 
+import functools
+
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -571,9 +573,72 @@ def test_clip_eigs_keeps_a_long_scan_finite() -> None:
         params = module.init(jax.random.key(0), u)
         y_init, _ = module.apply(params, u)
         grown = jax.tree.map(lambda x: x, params)
-        grown["params"]["Lambda_re"] = jnp.full((P,), 0.5, jnp.float32)
+        grown["params"]["Lambda_re"] = jnp.full((P,), 2.0, jnp.float32)  # |Λ̄| = 1.1 / 0.9
+        grown["params"]["Lambda_im"] = jnp.zeros((P,), jnp.float32)
         grown["params"]["log_step"] = jnp.full((P,), np.log(0.1), jnp.float32)
         y, xs = module.apply(grown, u)
         outputs[clip] = (np.asarray(y_init), bool(np.all(np.isfinite(np.asarray(xs)))))
     np.testing.assert_array_equal(outputs[False][0], outputs[True][0])
     assert not outputs[False][1] and outputs[True][1]
+
+
+def _tf32(x: jax.Array) -> jax.Array:
+    """Round float32 values to TF32's 10-bit mantissa (round to nearest), as a TF32 matmul
+    upstream would leave them."""
+    bits = jax.lax.bitcast_convert_type(jnp.asarray(x, jnp.float32), jnp.uint32)
+    bits = (bits + jnp.uint32(0x1000)) & jnp.uint32(0xFFFFE000)
+    return jax.lax.bitcast_convert_type(bits, jnp.float32)
+
+
+def test_ssm_matmuls_are_full_precision_and_modes_agree_under_tf32_rounding():
+    """Issue 18 item 5: the SSM's B̄u and C̃x ask for HIGHEST precision in every mode (so TF32
+    GPUs keep them in float32), and with TF32-rounded inputs and parameters the parallel,
+    sequential and one-step paths still agree, and match a float64 recurrence."""
+    L, P, H, T = 2, 16, 8, 24
+    m = SSMStack(n_layers=L, state_size=P, n_blocks=2)
+    u, d, x0, xi = _stack_inputs((2,), T, H, L, P, seed=5)
+    params = jax.tree.map(_tf32, _jit(m.init)(jax.random.key(1), u, d, x0, xi))
+    u = _tf32(u)
+    for mode, args in (("parallel", (u, d)), ("sequential", (u, d)), ("step", (u[:, 0], d[:, 0]))):
+        apply = functools.partial(m.apply, x=x0, x_init=xi, mode=mode)
+        jaxpr = jax.make_jaxpr(apply)(params, *args)
+        dots = [e for e in _all_eqns(jaxpr.jaxpr) if e.primitive.name == "dot_general"]
+        ssm_dots = [e for e in dots if e.params["precision"] is not None]
+        assert len(ssm_dots) == 2 * L, mode  # B̄u and C̃x per layer; the GLU keeps the default
+        for eqn in ssm_dots:
+            assert all(p == jax.lax.Precision.HIGHEST for p in eqn.params["precision"])
+    run = _jit(m.apply, static_argnames="mode")
+    y_par, xs_par = run(params, u, d, x0, xi, mode="parallel")
+    y_seq, xs_seq = run(params, u, d, x0, xi, mode="sequential")
+    np.testing.assert_allclose(y_par, y_seq, atol=2e-5)
+    np.testing.assert_allclose(xs_par, xs_seq, atol=2e-5)
+    step = _jit(lambda p, u_t, d_t, x: m.apply(p, u_t, d_t, x, xi, method="step"))
+    x = x0
+    for t in range(T):
+        y_t, x = step(params, u[:, t], d[:, t], x)
+        np.testing.assert_allclose(y_t, y_par[:, t], atol=2e-5)
+    # The first layer's states against a float64 recurrence on the same rounded numbers.
+    ssm = params["params"]["layer_0"]["ssm"]
+    lam = np.asarray(ssm["Lambda_re"], np.float64) + 1j * np.asarray(ssm["Lambda_im"], np.float64)
+    b = np.asarray(ssm["B"][..., 0], np.float64) + 1j * np.asarray(ssm["B"][..., 1], np.float64)
+    lam_bar, b_bar = (np.asarray(v, np.complex128) for v in discretize(
+        jnp.asarray(lam, jnp.complex64), jnp.asarray(b, jnp.complex64),
+        jnp.exp(ssm["log_step"]), "bilinear"))  # fmt: skip
+    u64, first = np.asarray(u, np.float64), np.asarray(d)
+    state = np.asarray(x0[:, 0], np.complex128)
+    init = np.broadcast_to(np.asarray(xi, np.complex128)[..., 0, :], state.shape)
+    for t in range(T):
+        state = np.where(first[:, t, None], init, state)
+        state = lam_bar * state + u64[:, t] @ b_bar.T
+        np.testing.assert_allclose(np.asarray(xs_par[:, t, 0]), state, rtol=1e-4, atol=1e-5)
+
+
+def _all_eqns(jaxpr):
+    """Every equation of a jaxpr, inside scans and other sub-jaxprs too."""
+    for eqn in jaxpr.eqns:
+        yield eqn
+        for value in eqn.params.values():
+            for sub in value if isinstance(value, tuple | list) else (value,):
+                inner = getattr(sub, "jaxpr", None)
+                if inner is not None:
+                    yield from _all_eqns(getattr(inner, "jaxpr", inner))
