@@ -19,6 +19,7 @@ timeout 240 python -m pytest -q -x -p no:cacheprovider \
     tests/test_ssm.py::test_forward_mode_matches_sequential \
     tests/test_ssm.py::test_stack_modes_agree \
     tests/test_ssm.py::test_stack_gradients_finite_and_modes_agree \
+    tests/test_ssm.py::test_ssm_matmuls_are_full_precision_and_modes_agree_under_tf32_rounding \
     tests/test_world_model.py::test_parallel_observe_equals_stepped_acting_path \
     tests/test_replay_disk.py::test_disk_samples_equal_ram_across_chunk_borders_and_the_wrap \
     | tee "$OUT/tests.txt"
