@@ -392,7 +392,7 @@ def test_actor_critic_optimizers_match_numpy(s3m: Setup) -> None:
     params = {"a": jnp.asarray(rng.normal(size=(5,)), jnp.float32)}
     scales = (1e4, 1e-2, 50.0)  # first step clipped at 100
     agent = Agent(s3m.agent.config.override(actor_clip=30.0, critic_clip=70.0),
-                  s3m.agent.obs_spec, s3m.agent.act_spec)  # fmt: skip
+                  s3m.agent.observation_space, s3m.agent.action_space)  # fmt: skip
     pairs = ((agent.actor_tx, ac.actor_lr, 30.0), (agent.critic_tx, ac.critic_lr, 70.0))
     for tx, lr, clip in pairs:
         opt = tx.init(params)
