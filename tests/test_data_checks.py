@@ -180,8 +180,10 @@ def test_skipped_updates_during_learn_warn(monkeypatch: pytest.MonkeyPatch) -> N
         return state._replace(skipped=state.skipped + 1), metrics
 
     monkeypatch.setattr(agent, "train_step", always_skipping)
-    with pytest.warns(RuntimeWarning, match=r"skipped \d+ of its last \d+ updates"):
+    with pytest.warns(RuntimeWarning, match=r"skipped \d+ of its last \d+ updates") as record:
         model.learn(32 + 4 * SKIP_MIN_UPDATES)
+    messages = [str(w.message) for w in record]
+    assert sum("(the first this run)" in m for m in messages) == 1  # the once-per-run note
 
 
 def test_a_file_with_non_finite_weights_is_refused(tmp_path: pathlib.Path) -> None:
