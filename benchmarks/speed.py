@@ -85,7 +85,7 @@ SIZES: dict[str, dict[str, Any]] = {
     # The anchor: the reference's POPGym config shrunk to width 256.
     "width256": dict(
         units=256, deter=256, state_size=256, n_layers=3, encoder_units=256, head_units=256,
-        actor_units=256, policy_features="hidden", imag_horizon=15,
+        decoder_units=256, actor_units=256, policy_features="hidden", imag_horizon=15,
     ),
     # The sizes the reference's POPGym config really produces (MLPs 512 wide).
     "popgym512": dict(
@@ -97,7 +97,8 @@ SIZES: dict[str, dict[str, Any]] = {
     # For the test only.
     "tiny": dict(
         units=16, deter=16, state_size=8, n_layers=1, n_blocks=1, stoch=4, classes=4,
-        encoder_units=16, head_units=16, head_layers=1, actor_units=16, actor_layers=1,
+        encoder_units=16, decoder_units=16, head_units=16, head_layers=1, actor_units=16,
+        actor_layers=1,
         reward_bins=17, policy_features="hidden", imag_horizon=3,
     ),
 }  # fmt: skip
