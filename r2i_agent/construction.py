@@ -187,21 +187,9 @@ class _NoEnv:
 
 
 class _FaceLearner(Learner):
-    """The core ``Learner`` plus the face's concerns: a loaded replay buffer counts as
-    prefill, and the replay may live on disk (``replay_dir``) and be seeded per process."""
+    """The core ``Learner`` plus one face concern: a loaded replay buffer counts as prefill."""
 
     replay_records_loaded = 0
-
-    def __init__(
-        self, *args: Any, replay_dir: str | None = None, replay_seed: int = 0, **kwargs: Any
-    ) -> None:
-        super().__init__(*args, **kwargs)
-        if replay_dir is not None or replay_seed != self.replay.seed:
-            # The in-RAM replay super() made has allocated nothing yet.
-            config = self.config
-            self.replay = SequenceReplay(
-                config.buffer_size, self.n_envs, seed=replay_seed, directory=replay_dir
-            )
 
     @property
     def prefilling(self) -> bool:
@@ -577,9 +565,14 @@ class ConstructionMixin:
         if replay_dir is None:
             record = sum(int(v.nbytes) for v in agent.dummy_batch(1, 1).values())
             _warn_if_replay_too_big(config.buffer_size, record)
+        # The replay may live on disk (replay_dir), and is seeded per process.
+        seed_here = distributed.process_seed(seed)
+        replay = SequenceReplay(
+            config.buffer_size, venv.num_envs, seed=seed_here, directory=replay_dir
+        )
         self._learner = _FaceLearner(
             config, venv, seed=seed, agent=agent, state=state,  # type: ignore[arg-type]
-            replay_dir=replay_dir, replay_seed=distributed.process_seed(seed),
+            replay=replay,
         )  # fmt: skip
         if len(self._learner.replay):  # a replay_dir that holds a replay: resume it
             self._adopt_replay(self._learner.replay, repr(self._learner.replay.directory))

@@ -49,7 +49,10 @@ class Learner:
         seed: int = 0,
         agent: Agent | None = None,
         state: TrainState | None = None,
+        replay: SequenceReplay | None = None,
     ) -> None:
+        """``replay`` defaults to an in-RAM ``SequenceReplay`` of ``buffer_size`` seeded with
+        ``seed``; pass one to keep it on disk or seed it apart."""
         self.config = config
         self.venv = venv
         self.n_envs = venv.num_envs
@@ -57,7 +60,9 @@ class Learner:
         self.key = jax.random.key(seed)
         self.key, init_key = jax.random.split(self.key)
         self.state = state if state is not None else self.agent.init(init_key)
-        self.replay = SequenceReplay(config.buffer_size, self.n_envs, seed=seed)
+        if replay is None:
+            replay = SequenceReplay(config.buffer_size, self.n_envs, seed=seed)
+        self.replay = replay
         # The prefill's uniform actions come from a private copy of the action space seeded
         # here, so a run is reproducible from ``seed`` alone (the venv's own space may be
         # unseeded, or shared with other code that draws from it).
