@@ -107,6 +107,7 @@ def run(steps: int, ram_steps: int, seconds: float, chunk_size: int, folder: pat
         result["disk_sample"] = throughput(replay, seconds)
         result["disk_sample"]["rss_after"] = rss_bytes()
     result["rss_start"] = rss_start
+    # the process's lifetime peak: run the script in its own interpreter for it to mean this run
     result["peak_rss_disk"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
     shutil.rmtree(big)
     # like for like at a size that fits in RAM: the same records, in RAM and on disk

@@ -210,14 +210,13 @@ def test_sigkill_at_a_random_moment_leaves_a_consistent_replay(tmp_path):
 
 
 def test_disk_replay_benchmark_quick(tmp_path):
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        import disk_replay
-    finally:
-        sys.path.pop(0)
-    result = disk_replay.main(["--quick", "--out", str(tmp_path), "--steps", "600",
-                               "--seconds", "0.2"])  # fmt: skip
-    assert (tmp_path / "disk_replay.json").exists() and (tmp_path / "disk_replay.png").exists()
+    # in a fresh interpreter: the peak RSS it reports is its process's lifetime peak
+    # (ru_maxrss), which inside pytest would count every earlier test's memory
+    cmd = [sys.executable, str(ROOT / "benchmarks" / "disk_replay.py"), "--quick",
+           "--out", str(tmp_path), "--steps", "600", "--seconds", "0.2"]  # fmt: skip
+    subprocess.run(cmd, check=True, timeout=600, cwd=ROOT)
+    result = json.loads((tmp_path / "disk_replay.json").read_text())
+    assert (tmp_path / "disk_replay.png").exists()
     assert result["verdict"]["disk_within_1.1x_raw"] and result["verdict"]["peak_rss_under_2GB"]
     assert result["disk_sample"]["windows_per_s"] > 0 and result["ram_sample"]["batches"] > 0
     assert sorted(os.listdir(tmp_path)) == ["disk_replay.json", "disk_replay.png"]
