@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import argparse
 import pathlib
-import resource
 import shutil
 import sys
 import tempfile
@@ -42,12 +41,13 @@ MODES = {
 }
 
 
-def rss_bytes() -> int:
-    """The resident set size of this process now (``VmRSS`` of ``/proc/self/status``)."""
+def rss_bytes(field: str = "VmRSS") -> int:
+    """This process's resident set size now (``VmRSS`` of ``/proc/self/status``), or its peak
+    so far (``VmHWM``)."""
     for line in pathlib.Path("/proc/self/status").read_text().splitlines():
-        if line.startswith("VmRSS:"):
+        if line.startswith(f"{field}:"):
             return int(line.split()[1]) * 1024
-    raise RuntimeError("no VmRSS in /proc/self/status")
+    raise RuntimeError(f"no {field} in /proc/self/status")
 
 
 def record(t: int, base: np.ndarray) -> dict[str, np.ndarray]:
@@ -107,8 +107,9 @@ def run(steps: int, ram_steps: int, seconds: float, chunk_size: int, folder: pat
         result["disk_sample"] = throughput(replay, seconds)
         result["disk_sample"]["rss_after"] = rss_bytes()
     result["rss_start"] = rss_start
-    # the process's lifetime peak: run the script in its own interpreter for it to mean this run
-    result["peak_rss_disk"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss * 1024
+    # the process's peak (VmHWM, reset by exec; ru_maxrss would carry a forking parent's peak
+    # over): run the script in its own interpreter for it to mean this run
+    result["peak_rss_disk"] = rss_bytes("VmHWM")
     shutil.rmtree(big)
     # like for like at a size that fits in RAM: the same records, in RAM and on disk
     small = folder / "small"

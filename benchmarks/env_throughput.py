@@ -13,7 +13,17 @@ One command::
   float32 ``reward``, the three bool flags). Reported: ``bytes_per_step()``, that times 1e6
   (memory per million steps), and ``nbytes`` of the buffer at its (known) capacity.
 
-Writes ``<out>/env_throughput.json`` and ``<out>/env_throughput.png`` and prints a markdown table.
+* **Beside ``learn()``** (issue 18 item 4): ``R2I(ENV_ID, preset="cpu", n_envs=N,
+  vec_env_cls="subproc", overlap=...)`` for N in the plan's ``n_envs``, with ``overlap`` off
+  (the envs wait while the learner trains) and on (the workers step the next vector step
+  during each train phase, :mod:`r2i_agent.workers`), side by side in one process. Windows are
+  the preset's floor, 16 x 64 (the preset would fit two 1000-step episodes, 1 x 2048: the same
+  replayed steps per batch, but no training before 2048 steps per env), and ``train_ratio``
+  is each of the plan's ``train_ratios``; after the prefill and the first (compiling) train
+  step, ``learn_steps`` env steps of ``learn`` are timed, and within them the train phases.
+
+Writes ``<out>/env_throughput.json`` (after every measurement) and ``<out>/env_throughput.png``
+and prints a markdown table.
 """
 
 from __future__ import annotations
@@ -39,10 +49,21 @@ ENV_ID = "r2i/MemoryMaze-9x9-v0"
 
 # mode -> (n_envs list, timed vector steps, warm-up vector steps, replay steps, replay capacity)
 PLANS: dict[str, dict[str, Any]] = {
-    "full": dict(n_envs=[1, 2, 4], steps=300, warmup=20, replay_steps=256, capacity=100_000),
-    "quick": dict(n_envs=[1, 2], steps=100, warmup=10, replay_steps=128, capacity=10_000),
-    "tiny": dict(n_envs=[1], steps=5, warmup=1, replay_steps=8, capacity=64),
-}
+    "full": dict(n_envs=[1, 2, 4], steps=300, warmup=20, replay_steps=256, capacity=100_000,
+                 train_ratios=[4, 16], learn_steps=256, prefill=256),
+    "quick": dict(n_envs=[1, 2], steps=100, warmup=10, replay_steps=128, capacity=10_000,
+                  train_ratios=[4], learn_steps=128, prefill=256),
+    "tiny": dict(n_envs=[1], steps=5, warmup=1, replay_steps=8, capacity=64,
+                 train_ratios=[64], learn_steps=16, prefill=16),
+}  # fmt: skip
+# The learn() models: the cpu preset at its window floor (see the module doc); the tiny plan
+# shrinks the networks too, to test the code path only.
+LEARN_OVERRIDES: dict[str, Any] = dict(batch_size=16, batch_length=64)
+TINY_OVERRIDES: dict[str, Any] = dict(
+    batch_size=2, batch_length=8, units=16, deter=16, stoch=4, classes=4, n_layers=1,
+    state_size=8, cnn_depth=4, encoder_units=16, head_units=16, decoder_units=16,
+    actor_units=16, imag_starts=0, imag_horizon=2,
+)  # fmt: skip
 
 
 def _make_env() -> gym.Env:
@@ -87,6 +108,53 @@ def measure_throughput(n_envs: int, steps: int, warmup: int, seed: int = 0) -> d
         "episodes_ended": dones,
         "start_workers_s": start_s,
         "reset_s": reset_s,
+    }
+
+
+def measure_learn(
+    n_envs: int, overlap: bool, train_ratio: float, steps: int, prefill: int,
+    overrides: dict[str, Any], seed: int = 0,
+) -> dict[str, Any]:  # fmt: skip
+    """Env steps/s of ``learn()`` with ``n_envs`` SubprocVecEnv workers, ``overlap`` off or on."""
+    from r2i_agent import R2I
+
+    model = R2I(
+        ENV_ID, preset="cpu", n_envs=n_envs, vec_env_cls="subproc", overlap=overlap,
+        seed=seed, train_ratio=train_ratio, learning_starts=prefill, **overrides,
+    )  # fmt: skip
+    cfg = model.config
+    try:
+        per_train = cfg.batch_size * cfg.batch_length / train_ratio  # env steps per train step
+        t0 = time.perf_counter()
+        model.learn(prefill + int(np.ceil(per_train)) + n_envs)  # prefill, first train step
+        warm_s = time.perf_counter() - t0
+        learner, train, spent = model.learner, model.learner.train, [0.0]
+
+        def timed_train(k: int) -> dict[str, float]:
+            tick = time.perf_counter()
+            out = train(k)
+            spent[0] += time.perf_counter() - tick
+            return out
+
+        learner.train = timed_train  # type: ignore[method-assign]
+        before = learner.train_steps
+        t0 = time.perf_counter()
+        model.learn(steps, reset_num_timesteps=False)
+        elapsed = time.perf_counter() - t0
+    finally:
+        model.env.close()
+    return {
+        "n_envs": n_envs,
+        "overlap": overlap,
+        "train_ratio": train_ratio,
+        "batch": [cfg.batch_size, cfg.batch_length],
+        "warmup_s": warm_s,
+        "env_steps": steps,
+        "elapsed_s": elapsed,
+        "env_steps_per_s": steps / elapsed,
+        "train_steps": learner.train_steps - before,
+        "train_s": spent[0],
+        "rest_s": elapsed - spent[0],
     }
 
 
@@ -147,7 +215,7 @@ def run(mode: str, out: str | os.PathLike[str], seed: int = 0) -> dict[str, Any]
         measure_throughput(n, plan["steps"], plan["warmup"], seed) for n in plan["n_envs"]
     ]
     replay = measure_replay(plan["replay_steps"], plan["capacity"], seed)
-    result = {
+    result: dict[str, Any] = {
         "benchmark": "env_throughput",
         "mode": mode,
         "env_id": ENV_ID,
@@ -157,9 +225,18 @@ def run(mode: str, out: str | os.PathLike[str], seed: int = 0) -> dict[str, Any]
         "machine": machine_info(),
         "throughput": throughput,
         "replay": replay,
-        "wall_s": time.perf_counter() - t0,
+        "learn_overrides": TINY_OVERRIDES if mode == "tiny" else LEARN_OVERRIDES,
+        "learn": [],
     }
-    (out / "env_throughput.json").write_text(json.dumps(result, indent=2) + "\n")
+    for ratio in plan["train_ratios"]:
+        for n in plan["n_envs"]:
+            for overlap in (False, True):
+                result["learn"].append(measure_learn(
+                    n, overlap, ratio, plan["learn_steps"], plan["prefill"],
+                    result["learn_overrides"], seed,
+                ))  # fmt: skip
+                result["wall_s"] = time.perf_counter() - t0
+                (out / "env_throughput.json").write_text(json.dumps(result, indent=2) + "\n")
     plot(result, out / "env_throughput.png")
     return result
 
@@ -168,7 +245,7 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     plt = pyplot()
     recs = result["throughput"]
     n = [r["n_envs"] for r in recs]
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    fig, axes = plt.subplots(1, 3, figsize=(15, 4))
     ax = axes[0]
     ax.bar([str(k) for k in n], [r["env_steps_per_s"] for r in recs], color="tab:blue")
     ax.set_xlabel("n_envs (SubprocVecEnv workers)")
@@ -182,6 +259,21 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
            color=["tab:green", "tab:gray"])  # fmt: skip
     ax.set_ylabel("GiB per million steps")
     ax.set_title("replay memory, 64x64x3 frames", fontsize=10)
+    ax = axes[2]
+    runs = result.get("learn", [])
+    ratios = sorted({r["train_ratio"] for r in runs})
+    width = 0.8 / max(2 * len(ratios), 1)
+    for j, (ratio, overlap) in enumerate((q, o) for q in ratios for o in (False, True)):
+        recs = [r for r in runs if r["train_ratio"] == ratio and r["overlap"] == overlap]
+        ax.bar([n.index(r["n_envs"]) + (j - len(ratios) + 0.5) * width for r in recs],
+               [r["env_steps_per_s"] for r in recs], width,
+               label=f"train_ratio {ratio:g}, overlap {'on' if overlap else 'off'}")  # fmt: skip
+    ax.set_xticks(range(len(n)), [str(k) for k in n])
+    ax.set_xlabel("n_envs (SubprocVecEnv workers)")
+    ax.set_ylabel("env steps / s of learn()")
+    ax.set_title("beside learn() (cpu preset, 16 x 64)", fontsize=10)
+    if runs:
+        ax.legend(fontsize=7)
     m = result["machine"]
     fig.suptitle(f"env_throughput.py --{result['mode']}: {m['cpu_model']} ({m['cpu_count']} cores, "
                  f"shared), MUJOCO_GL={m['mujoco_gl']}", fontsize=9)  # fmt: skip
@@ -201,6 +293,14 @@ def markdown(result: dict[str, Any]) -> str:
         f"({rep['gib_per_million_steps']:.2f} GiB) per million steps; nbytes at capacity "
         f"{rep['capacity']}: {rep['nbytes']} ({rep['nbytes'] / 2**20:.1f} MiB).",
     ]
+    if result.get("learn"):
+        lines += ["", "| train_ratio | n_envs | overlap | env steps/s of learn() | train s | "
+                  "rest s | train steps |", "|---|---|---|---|---|---|---|"]  # fmt: skip
+        for r in result["learn"]:
+            on = "on" if r["overlap"] else "off"
+            lines.append(f"| {r['train_ratio']:g} | {r['n_envs']} | {on} | "
+                         f"{r['env_steps_per_s']:.2f} | {r['train_s']:.1f} | "
+                         f"{r['rest_s']:.1f} | {r['train_steps']} |")  # fmt: skip
     return "\n".join(lines)
 
 

@@ -24,9 +24,6 @@ from __future__ import annotations
 
 import contextlib
 import os
-import sys
-import time
-import warnings
 from collections.abc import Mapping
 from typing import Any, ClassVar, TypeVar
 
@@ -38,7 +35,7 @@ from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.preprocessing import maybe_transpose
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
-from stable_baselines3.common.utils import is_vectorized_observation, safe_mean
+from stable_baselines3.common.utils import is_vectorized_observation
 from stable_baselines3.common.utils import set_random_seed as sb3_set_random_seed
 
 from r2i_agent import budget, distributed
@@ -62,11 +59,14 @@ from r2i_agent.file_format import from_tensor as from_tensor  # re-exported
 from r2i_agent.file_format import to_tensor as to_tensor  # re-exported
 from r2i_agent.file_format import tree_from_state_dict as tree_from_state_dict  # re-exported
 from r2i_agent.file_format import tree_state_dict as tree_state_dict  # re-exported
+from r2i_agent.loops import LoopMixin
+from r2i_agent.loops import train_log_key as train_log_key  # re-exported
 from r2i_agent.persistence import PARAM_GROUPS as PARAM_GROUPS  # re-exported
 from r2i_agent.persistence import SAVE_FORMAT, PersistenceMixin
 from r2i_agent.replay import SequenceReplay
 from r2i_agent.spaces import to_env_action
 from r2i_agent.train import Learner, obs_to_dict
+from r2i_agent.workers import resolve_overlap
 
 __all__ = [
     "R2I",
@@ -79,14 +79,10 @@ __all__ = [
 
 SelfR2I = TypeVar("SelfR2I", bound="R2I")
 
-# Measured on this project's 2-core CPU (benchmarks/speed.py records the compile times).
-_COMPILE_HINT = "about 40 s for the cpu preset and 1-2 min for the paper presets on 2 CPU cores"
-
-
 # --------------------------------------------------------------------------- the algorithm
 
 
-class R2I(ConstructionMixin, PersistenceMixin, BaseAlgorithm):
+class R2I(ConstructionMixin, PersistenceMixin, LoopMixin, BaseAlgorithm):
     """R2I, "Recall to Imagine" (Samsami et al., "Mastering Memory Tasks with World Models",
     ICLR 2024, https://arxiv.org/abs/2403.04253): DreamerV3 with a world model built on
     S5-style state-space models (S3M), for tasks that need long memory.
@@ -115,6 +111,14 @@ class R2I(ConstructionMixin, PersistenceMixin, BaseAlgorithm):
         ``"medium-memory"`` (the paper's) or ``"cpu"`` (small enough for a laptop CPU). Default:
         :func:`default_preset` for the env's spaces.
     :param n_envs: copies of the env to run side by side, only for env ids and names.
+    :param vec_env_cls: how env ids and names are vectorised, as in ``make_vec_env``:
+        ``"dummy"`` (default, in this process), ``"subproc"`` (one worker process per env,
+        SB3's ``SubprocVecEnv``) or a ``VecEnv`` class.
+    :param overlap: step the envs while training: each train phase runs on batches drawn
+        before it while a thread collects the next rollout with the parameters from before
+        the phase (:mod:`r2i_agent.workers`; callbacks see those steps after the phase).
+        ``None`` (default): on exactly when the envs step in worker processes (a
+        ``SubprocVecEnv``).
     :param seed: seed of python, numpy, torch, the action space, the env and the JAX key.
         ``None`` picks a random one.
     :param verbose: 0 silent, 1 info (wrappers, device, the log table), 2 debug.
@@ -159,6 +163,8 @@ class R2I(ConstructionMixin, PersistenceMixin, BaseAlgorithm):
         *,
         preset: str | None = None,
         n_envs: int = 1,
+        vec_env_cls: str | type | None = None,
+        overlap: bool | None = None,
         seed: int | None = None,
         verbose: int = 0,
         tensorboard_log: str | None = None,
@@ -177,7 +183,7 @@ class R2I(ConstructionMixin, PersistenceMixin, BaseAlgorithm):
         policy, env = self._split_policy_env(policy, env)
         # Each process of a multi-host run steps its own envs.
         env_seed = None if seed is None else distributed.process_seed(seed)
-        venv = self._make_venv(env, n_envs, env_seed, verbose, monitor_wrapper)
+        venv = self._make_venv(env, n_envs, env_seed, verbose, monitor_wrapper, vec_env_cls)
         policy_class = self._resolve_policy(policy, venv)
         config = self._build_config(preset, venv, policy_kwargs, config_overrides)
         super().__init__(
@@ -201,6 +207,8 @@ class R2I(ConstructionMixin, PersistenceMixin, BaseAlgorithm):
         self._device_request = str(device)
         self._devices_request = devices
         self._replay_dir = None if replay_dir is None else os.fspath(replay_dir)
+        resolve_overlap(overlap, None)  # a clear error now for a bad value
+        self.overlap = overlap
         self._parallel: distributed.DataParallel | None = None
         self._learner: _FaceLearner | None = None
         if _init_setup_model:
@@ -336,43 +344,12 @@ class R2I(ConstructionMixin, PersistenceMixin, BaseAlgorithm):
         clock = budget.LearnClock(
             self.n_envs, cfg.train_ratio / (cfg.batch_size * cfg.batch_length)
         )
-        estimated = False
         if learner.obs is None or self._last_obs is not previous_obs:
             learner.reset(obs=self._last_obs)  # SB3 just reset the env: start from that obs
+        overlap = resolve_overlap(self.overlap, self.env)
         callback.on_training_start(locals(), globals())
-        continue_training = True
-        while continue_training and self.num_timesteps < total_timesteps:
-            callback.on_rollout_start()
-            gradient_steps = 0
-            while self.num_timesteps < total_timesteps:
-                tick = time.perf_counter()
-                new_obs, rewards, dones, infos = learner.env_step(random=learner.prefilling)
-                clock.acted(time.perf_counter() - tick)
-                actions = to_env_action(self._agent.act_spec, learner.carry["action"])
-                dones = np.asarray(dones).astype(bool)
-                self.num_timesteps += self.n_envs
-                callback.update_locals(locals())
-                # As SB3: only a False return stops training, None does not.
-                if callback.on_step() is False:
-                    continue_training = False
-                    break
-                self._update_info_buffer(infos, dones)
-                self._update_current_progress_remaining(self.num_timesteps, self._total_timesteps)
-                for done in dones:
-                    if done:
-                        self._episode_num += 1
-                        if log_interval is not None and self._episode_num % log_interval == 0:
-                            self.dump_logs()
-                gradient_steps = learner.train_due()
-                if gradient_steps:
-                    break
-            self._last_obs, self._last_episode_starts = learner.obs, learner.episode_start
-            callback.on_rollout_end()
-            if continue_training and gradient_steps:
-                self._timed_train(gradient_steps, clock, progress_bar)
-                if not estimated and clock.ready():
-                    estimated = True
-                    self._report_estimate(clock, total_timesteps - self.num_timesteps)
+        loop = self._overlapped_loop if overlap else self._loop
+        loop(total_timesteps, callback, log_interval, progress_bar, clock)
         callback.on_training_end()
         return self
 
@@ -393,78 +370,6 @@ class R2I(ConstructionMixin, PersistenceMixin, BaseAlgorithm):
                 spec = self.env.get_attr("spec")[0]
                 env_id = getattr(spec, "id", None)
         return budget.default_budget(env_id, self.preset)
-
-    def _timed_train(self, gradient_steps: int, clock: budget.LearnClock, announce: bool) -> None:
-        """``train``, timed for the estimate; the process's first (compiling) step is not."""
-        agent = self._agent
-        if not getattr(agent, "train_step_compiled", False):
-            loud = self.verbose >= 1 or announce
-            if loud:
-                print(
-                    f"R2I: compiling the train step (once per process and config; "
-                    f"{_COMPILE_HINT}; later runs load it from the XLA cache)...",
-                    flush=True,
-                )
-            tick = time.perf_counter()
-            self.train(1)
-            agent.train_step_compiled = True
-            if loud:
-                print(f"R2I: train step compiled and run in {time.perf_counter() - tick:.1f} s.")
-            gradient_steps -= 1
-        if gradient_steps:
-            tick = time.perf_counter()
-            self.train(gradient_steps)
-            clock.trained(time.perf_counter() - tick, gradient_steps)
-
-    def _report_estimate(self, clock: budget.LearnClock, env_steps_left: int) -> None:
-        """Print the time left (verbose >= 1); warn when a paper preset on a CPU needs > 1 h."""
-        text = clock.summary(env_steps_left)
-        if self.verbose >= 1:
-            print(f"R2I: {text}.", flush=True)
-        if (
-            self.preset != "cpu"
-            and self._jax_device.platform == "cpu"
-            and clock.remaining_s(env_steps_left) > 3600
-        ):
-            warnings.warn(
-                f"R2I preset {self.preset!r} is the paper's, sized for a GPU, and JAX runs on a "
-                f"CPU here: {text}. On a CPU use preset='cpu' (R2I(env, preset='cpu')).",
-                UserWarning,
-                stacklevel=3,
-            )
-
-    def train(self, gradient_steps: int) -> None:
-        """Run ``gradient_steps`` jitted train steps (world model, then actor and critic) on
-        fresh replay batches, and record every loss term under ``train/``.
-
-        :param gradient_steps: number of train steps.
-        """
-        metrics = self.learner.train(gradient_steps)
-        self._n_updates += gradient_steps
-        self.logger.record("train/n_updates", self._n_updates, exclude="tensorboard")
-        for key, value in metrics.items():
-            self.logger.record(train_log_key(key), value)
-
-    def dump_logs(self) -> None:
-        """Record the ``time/`` and ``rollout/`` keys and write the logger (as SB3's off-policy
-        algorithms do); ``LogEveryNTimesteps`` calls this."""
-        assert self.ep_info_buffer is not None and self.ep_success_buffer is not None
-        elapsed = max((time.time_ns() - self.start_time) / 1e9, sys.float_info.epsilon)
-        fps = int((self.num_timesteps - self._num_timesteps_at_start) / elapsed)
-        self.logger.record("time/episodes", self._episode_num, exclude="tensorboard")
-        if len(self.ep_info_buffer) > 0 and len(self.ep_info_buffer[0]) > 0:
-            self.logger.record(
-                "rollout/ep_rew_mean", safe_mean([info["r"] for info in self.ep_info_buffer])
-            )
-            self.logger.record(
-                "rollout/ep_len_mean", safe_mean([info["l"] for info in self.ep_info_buffer])
-            )
-        self.logger.record("time/fps", fps)
-        self.logger.record("time/time_elapsed", int(elapsed), exclude="tensorboard")
-        self.logger.record("time/total_timesteps", self.num_timesteps, exclude="tensorboard")
-        if len(self.ep_success_buffer) > 0:
-            self.logger.record("rollout/success_rate", safe_mean(self.ep_success_buffer))
-        self.logger.dump(step=self.num_timesteps)
 
     # ------------------------------------------------------------------ predict
     def predict(
@@ -565,16 +470,3 @@ class R2I(ConstructionMixin, PersistenceMixin, BaseAlgorithm):
     def __repr__(self) -> str:
         preset, n_envs = getattr(self, "preset", "?"), getattr(self, "n_envs", "?")
         return f"R2I(preset={preset!r}, n_envs={n_envs})"
-
-
-# --------------------------------------------------------------------------- module helpers
-
-
-def train_log_key(metric: str) -> str:
-    """A core metric name -> its SB3 logger key: ``loss/actor`` -> ``train/actor_loss``,
-    ``loss/dec/obs`` -> ``train/dec_obs_loss``, ``actor/entropy`` -> ``train/actor_entropy``."""
-    if metric.startswith("train/"):
-        return metric
-    if metric.startswith("loss/"):
-        return f"train/{metric[len('loss/') :].replace('/', '_')}_loss"
-    return f"train/{metric.replace('/', '_')}"

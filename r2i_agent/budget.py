@@ -9,6 +9,7 @@ estimate of the wall time left.
 
 from __future__ import annotations
 
+import warnings
 from dataclasses import dataclass
 from typing import Any
 
@@ -131,9 +132,9 @@ class LearnClock:
         self.train_s = 0.0
         self.train_steps = 0
 
-    def acted(self, seconds: float) -> None:
+    def acted(self, seconds: float, vector_steps: int = 1) -> None:
         self.act_s += seconds
-        self.act_steps += 1
+        self.act_steps += vector_steps
 
     def trained(self, seconds: float, steps: int) -> None:
         self.train_s += seconds
@@ -158,3 +159,19 @@ class LearnClock:
             f"{env_steps_left:,} env steps ({per_train:.3g} s per train step, "
             f"{1e3 * per_act:.3g} ms per vector step)"
         )
+
+    def report(
+        self, env_steps_left: int, preset: str, on_cpu: bool, verbose: int, stacklevel: int = 2
+    ) -> None:
+        """Print the time left (``verbose >= 1``); warn, whatever ``verbose`` is, when a paper
+        preset on a CPU needs more than an hour (``stacklevel`` points at the caller's call)."""
+        text = self.summary(env_steps_left)
+        if verbose >= 1:
+            print(f"R2I: {text}.", flush=True)
+        if preset != "cpu" and on_cpu and self.remaining_s(env_steps_left) > 3600:
+            warnings.warn(
+                f"R2I preset {preset!r} is the paper's, sized for a GPU, and JAX runs on a "
+                f"CPU here: {text}. On a CPU use preset='cpu' (R2I(env, preset='cpu')).",
+                UserWarning,
+                stacklevel=stacklevel,
+            )

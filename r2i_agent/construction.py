@@ -32,11 +32,12 @@ from stable_baselines3.common.vec_env import unwrap_vec_normalize as sb3_unwrap_
 from r2i_agent import budget, distributed
 from r2i_agent.agent import Agent
 from r2i_agent.config import PRESETS, R2IConfig, field_names, get_preset
-from r2i_agent.envs import resolve_env_id
+from r2i_agent.envs import register_envs, resolve_env_id
 from r2i_agent.replay import SequenceReplay
 from r2i_agent.runtime import enable_compilation_cache
 from r2i_agent.spaces import action_spec, obs_spec
 from r2i_agent.train import Learner
+from r2i_agent.workers import resolve_vec_env_cls
 
 __all__ = [
     "CnnPolicy",
@@ -231,6 +232,7 @@ def _make_env_fn(env_id: str) -> Any:
     kwargs = {"render_mode": "rgb_array"} if "rgb_array" in _declared_render_modes(env_id) else {}
 
     def make() -> gym.Env:
+        register_envs()  # in a SubprocVecEnv worker, which has not imported r2i_agent
         return gym.make(env_id, **kwargs)
 
     return make
@@ -368,10 +370,17 @@ class ConstructionMixin:
         return "auto", policy
 
     def _make_venv(
-        self, env: Any, n_envs: int, seed: int | None, verbose: int, monitor_wrapper: bool
+        self,
+        env: Any,
+        n_envs: int,
+        seed: int | None,
+        verbose: int,
+        monitor_wrapper: bool,
+        vec_env_cls: Any = None,
     ) -> VecEnv | None:
         if isinstance(n_envs, bool) or not isinstance(n_envs, int | np.integer) or n_envs < 1:
             raise ValueError(f"n_envs must be a positive integer, got {n_envs!r}.")
+        vec_env_cls = resolve_vec_env_cls(vec_env_cls)
         if env is None:
             return None
         if isinstance(env, str):
@@ -386,10 +395,16 @@ class ConstructionMixin:
 
                 env = preprocessed_id(env)
             # make_vec_env wraps every copy in a Monitor.
-            venv = make_vec_env(_make_env_fn(resolve_env_id(env)), n_envs=int(n_envs), seed=seed)
+            venv = make_vec_env(_make_env_fn(resolve_env_id(env)), n_envs=int(n_envs), seed=seed,
+                                vec_env_cls=vec_env_cls)  # fmt: skip
             obs_spec(venv.observation_space)
             action_spec(venv.action_space)
             return self._wrap_env(venv, verbose, monitor_wrapper)
+        if vec_env_cls is not None:
+            raise ValueError(
+                "vec_env_cls only applies to env ids and names; for your own env pass the "
+                "VecEnv itself, e.g. make_vec_env(make_env, n_envs=..., vec_env_cls=...)."
+            )
         if n_envs != 1:
             raise ValueError(
                 f"n_envs={n_envs} only applies to env ids and names; for several copies of your "

@@ -75,6 +75,8 @@ class Learner:
         self.obs: Any = None
         self.episode_start = np.ones(self.n_envs, bool)
         self.carry = self.agent.initial_carry(self.n_envs)
+        self.pending_action: np.ndarray | None = None  # sent by step_async, not yet collected
+        self.last_action = np.zeros(0)  # the core action of the last collected step
         self.last_metrics: dict[str, float] = {}
         self.recent_skips: collections.deque[tuple[int, int]] = collections.deque()
         self.skip_warned = False
@@ -98,9 +100,16 @@ class Learner:
         self.key, key = jax.random.split(self.key)
         return key
 
-    def act(self, random: bool) -> np.ndarray:
-        """Core actions for the current obs; also advances the policy carry."""
+    def acting_params(self, copy: bool = False) -> tuple[Any, Any]:
+        """``(wm_params, actor_params)`` the policy acts with; ``copy``: arrays of their own,
+        which a train step (it donates the state) does not delete."""
         params = (self.state.wm_params, self.state.actor_params)
+        return jax.tree.map(jax.numpy.copy, params) if copy else params
+
+    def act(self, random: bool, params: tuple[Any, Any] | None = None) -> np.ndarray:
+        """Core actions for the current obs (with ``params``, default the current ones); also
+        advances the policy carry."""
+        params = self.acting_params() if params is None else params
         carry, action = self.agent.policy_step(
             params, self.carry, obs_to_dict(self.agent, self.obs), self.episode_start,
             self.next_key(),
@@ -115,8 +124,26 @@ class Learner:
 
     def env_step(self, random: bool = False) -> tuple[Any, np.ndarray, np.ndarray, list[dict]]:
         """One vector step: act, step the VecEnv, store the records. Returns the VecEnv output."""
-        action = self.act(random)
-        new_obs, rewards, dones, infos = self.venv.step(to_env_action(self.agent.act_spec, action))
+        self.step_async(random)
+        return self.step_wait()
+
+    def step_async(self, random: bool = False, params: tuple[Any, Any] | None = None) -> None:
+        """The first half of :meth:`env_step`: act (with ``params``, default the current
+        ones), and send the actions to the VecEnv (``VecEnv.step_async``); a
+        ``SubprocVecEnv``'s workers step until :meth:`step_wait` collects the step."""
+        if self.pending_action is not None:
+            raise RuntimeError("step_async() called twice without step_wait() in between.")
+        action = self.act(random, params)
+        self.venv.step_async(to_env_action(self.agent.act_spec, action))
+        self.pending_action = action
+
+    def step_wait(self) -> tuple[Any, np.ndarray, np.ndarray, list[dict]]:
+        """The second half of :meth:`env_step`: wait for the VecEnv, check and store."""
+        if self.pending_action is None:
+            raise RuntimeError("step_wait() called without a step_async() before it.")
+        action, self.pending_action = self.pending_action, None
+        self.last_action = action
+        new_obs, rewards, dones, infos = self.venv.step_wait()
         self.check(new_obs, rewards, dones, infos)
         out = self.tracker.step(new_obs, rewards, dones, infos)
         dummy = np.zeros(self.agent.action_shape, self.agent.action_dtype)
@@ -175,14 +202,38 @@ class Learner:
         self.train_credit -= due
         return due
 
-    def train(self, steps: int) -> dict[str, float]:
-        """Run ``steps`` jitted train steps on fresh replay batches (and warn, see
-        :meth:`_watch_skips`, when many of the recent ones were skipped as non-finite)."""
+    def collect(
+        self, max_env_steps: int, params: tuple[Any, Any] | None = None
+    ) -> list[tuple[tuple, np.ndarray, int]]:
+        """Vector steps (each :meth:`env_step`, with ``params`` if given) until a train step
+        is due or ``max_env_steps`` are taken: ``[(VecEnv output, core action, train steps
+        due), ...]``. ``R2I(..., overlap=True)`` runs this in a thread while it trains."""
+        steps: list[tuple[tuple, np.ndarray, int]] = []
+        while len(steps) * self.n_envs < max_env_steps:
+            self.step_async(self.prefilling, params)
+            output = self.step_wait()
+            steps.append((output, self.last_action, self.train_due()))
+            if steps[-1][2]:
+                break
+        return steps
+
+    def draw_batches(self, steps: int) -> list[tuple[dict[str, np.ndarray], jax.Array]]:
+        """The (batch, key) pairs the next ``steps`` train steps would draw, drawn now."""
+        cfg = self.config
+        return [(self.replay.sample(cfg.batch_size, cfg.batch_length), self.next_key())
+                for _ in range(steps)]  # fmt: skip
+
+    def train(
+        self, steps: int, batches: list[tuple[dict[str, np.ndarray], jax.Array]] | None = None
+    ) -> dict[str, float]:
+        """Run ``steps`` jitted train steps on fresh replay batches, or on ``batches`` drawn
+        before (:meth:`draw_batches`); warn (:meth:`_watch_skips`) when many of the recent
+        ones were skipped as non-finite."""
         metrics = None
         skipped_before = np.asarray(self.state.skipped)  # (read now: train_step donates state)
-        for _ in range(steps):
-            batch = self.replay.sample(self.config.batch_size, self.config.batch_length)
-            self.state, metrics = self.agent.train_step(self.state, batch, self.next_key())
+        for i in range(steps):
+            batch, key = batches[i] if batches is not None else self.draw_batches(1)[0]
+            self.state, metrics = self.agent.train_step(self.state, batch, key)
             self.train_steps += 1
         if metrics is not None:
             self.last_metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}

@@ -186,13 +186,12 @@ def test_paper_preset_on_cpu_warns_with_its_time() -> None:
                  n_layers=1, encoder_units=16, head_units=16, actor_units=16, batch_size=2,
                  batch_length=8)  # fmt: skip
     model = R2I(EASY_ID, preset="small-memory", seed=0, _init_setup_model=False, **small)
-    model._jax_device = type("Cpu", (), {"platform": "cpu"})()
     clock = budget_mod.LearnClock(1, 1 / 16)
     clock.acted(0.01)
     clock.trained(30.0, 1)
     with pytest.warns(UserWarning, match=r"sized for a GPU.*days left.*preset='cpu'"):
-        model._report_estimate(clock, 10_000_000)
+        clock.report(10_000_000, model.preset, True, 0)
     with warnings.catch_warnings():
         warnings.simplefilter("error")
-        model._report_estimate(clock, 16)  # 30 s left: no warning
+        clock.report(16, model.preset, True, 0)  # 30 s left: no warning
     assert np.isfinite(clock.remaining_s(16))

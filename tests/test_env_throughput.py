@@ -45,3 +45,9 @@ def test_tiny_run_writes_json_and_png(tmp_path):
     assert rep["bytes_per_million_steps"] == rep["bytes_per_step"] * 1_000_000
     assert rep["nbytes"] == rep["bytes_per_step"] * rep["capacity"] == rep["nbytes_expected"]
     assert "| n_envs |" in bench.markdown(result)
+    # beside learn(): overlap off and on, each past its first train step, then timed
+    assert [r["overlap"] for r in data["learn"]] == [False, True]
+    for r in data["learn"]:
+        assert r["n_envs"] == 1 and r["env_steps"] == bench.PLANS["tiny"]["learn_steps"]
+        assert r["env_steps_per_s"] > 0 and 0 <= r["train_s"] <= r["elapsed_s"]
+        assert r["train_steps"] > 0
