@@ -21,6 +21,10 @@ One command::
   replayed steps per batch, but no training before 2048 steps per env), and ``train_ratio``
   is each of the plan's ``train_ratios``; after the prefill and the first (compiling) train
   step, ``learn_steps`` env steps of ``learn`` are timed, and within them the train phases.
+  The full plan's ratio is 4 (one train step per 256 env steps), not the preset's 256: at
+  256 a train step (about 20 s for this CNN model on 2 cores) comes every 4 env steps (about
+  0.1 s of env time), so nothing the envs do can show; at 4 the two are comparable, which is
+  where workers and overlap can matter. The timed 1024 env steps hold 4 train phases.
 
 Writes ``<out>/env_throughput.json`` (after every measurement) and ``<out>/env_throughput.png``
 and prints a markdown table.
@@ -50,9 +54,9 @@ ENV_ID = "r2i/MemoryMaze-9x9-v0"
 # mode -> (n_envs list, timed vector steps, warm-up vector steps, replay steps, replay capacity)
 PLANS: dict[str, dict[str, Any]] = {
     "full": dict(n_envs=[1, 2, 4], steps=300, warmup=20, replay_steps=256, capacity=100_000,
-                 train_ratios=[4, 16], learn_steps=256, prefill=256),
+                 train_ratios=[4], learn_steps=1024, prefill=256),
     "quick": dict(n_envs=[1, 2], steps=100, warmup=10, replay_steps=128, capacity=10_000,
-                  train_ratios=[4], learn_steps=128, prefill=256),
+                  train_ratios=[4], learn_steps=512, prefill=256),
     "tiny": dict(n_envs=[1], steps=5, warmup=1, replay_steps=8, capacity=64,
                  train_ratios=[64], learn_steps=16, prefill=16),
 }  # fmt: skip
@@ -130,9 +134,9 @@ def measure_learn(
         warm_s = time.perf_counter() - t0
         learner, train, spent = model.learner, model.learner.train, [0.0]
 
-        def timed_train(k: int) -> dict[str, float]:
+        def timed_train(k: int, batches: Any = None) -> dict[str, float]:
             tick = time.perf_counter()
-            out = train(k)
+            out = train(k, batches)
             spent[0] += time.perf_counter() - tick
             return out
 
