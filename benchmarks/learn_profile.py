@@ -86,7 +86,8 @@ class Timers:
 def instrument(model: R2I, timers: Timers) -> None:
     """Put timers around every stage of ``model.learn`` (instance attributes only)."""
     learner, agent = model.learner, model._agent
-    learner.venv.step = timers.wrap("env", learner.venv.step)
+    # Learner steps the VecEnv as step_async + step_wait; a DummyVecEnv steps in step_wait
+    learner.venv.step_wait = timers.wrap("env", learner.venv.step_wait)
     learner.replay.add_env = timers.wrap("replay_insert", learner.replay.add_env)
     learner.replay.sample = timers.wrap("replay_sample", learner.replay.sample)
     policy = agent.policy_step
