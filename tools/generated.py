@@ -100,7 +100,8 @@ def _memory_rows() -> list[list[str]]:
 def _long_memory_rows() -> list[list[str]]:
     data = _load("long_memory/long_memory.json")
     records, hw, targets = data["records"], _hardware(data["machine"]), data["targets"]
-    names = {"r2i": "R2I", "dreamerv3-gru": "GRU", "r2i-paper-loss": "paper-loss R2I"}
+    names = {"r2i": "R2I", "dreamerv3-gru": "GRU", "r2i-paper-loss": "paper-loss R2I",
+             "recurrent-ppo": "PPO"}  # fmt: skip
     rows = []
     for task in dict.fromkeys(r["task"] for r in records):
         runs = [r for r in records if r["task"] == task]
