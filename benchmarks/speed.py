@@ -54,6 +54,9 @@ from collections.abc import Callable, Iterator
 from typing import Any
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
+# Compile times are cold compiles: R2I's persistent compilation cache stays off here and in
+# the --baseline workers (they inherit this environment).
+os.environ.setdefault("R2I_XLA_CACHE", "off")
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
 import gymnasium as gym  # noqa: E402

@@ -67,6 +67,15 @@ class TrainState(NamedTuple):
     skipped: jax.Array  # int32 (3,), non-finite updates skipped: world model, actor, critic
 
 
+@jax.jit
+def split_key(key: jax.Array) -> tuple[jax.Array, jax.Array]:
+    """``jax.random.split(key)`` as a pair, in one dispatch: the host-side key streams (acting,
+    ``predict``, evaluation) advance once per env step, and unpacking the split's array in
+    Python costs two more dispatches (0.14 ms against 0.02 ms here). The same keys."""
+    new, sub = jax.random.split(key)
+    return new, sub
+
+
 def _kernel_mask(params: Any) -> Any:
     return jax.tree_util.tree_map_with_path(
         lambda path, _: getattr(path[-1], "key", None) == "kernel", params
@@ -110,16 +119,23 @@ def guarded_update(
     """Apply an optax update only if the loss and every gradient are finite.
 
     Returns (params, opt_state, skipped) where ``skipped`` is 1 when the update was dropped.
+    The choice is a ``lax.cond``, not a select per leaf: the same results, and a third of the
+    compiled code (a select on every parameter and optimiser leaf made XLA repeat the Adam
+    arithmetic in each one's fusion: at width 256 the world model's update compiled to
+    52k lines of HLO in 16-27 s; with the cond, 12.5k in 9 s).
     """
-    updates, new_opt = tx.update(grads, opt_state, params)
-    new_params = optax.apply_updates(params, updates)
     finite = jnp.isfinite(loss) & _all_finite(grads)
-    keep = lambda new, old: jnp.where(finite, new, old)  # noqa: E731
-    return (
-        jax.tree.map(keep, new_params, params),
-        jax.tree.map(keep, new_opt, opt_state),
-        (~finite).astype(jnp.int32),
-    )
+
+    def apply(args: tuple[Any, Any, Any]) -> tuple[Any, Any]:
+        grads, opt_state, params = args
+        updates, new_opt = tx.update(grads, opt_state, params)
+        return optax.apply_updates(params, updates), new_opt
+
+    def skip(args: tuple[Any, Any, Any]) -> tuple[Any, Any]:
+        return args[2], args[1]
+
+    new_params, new_opt = jax.lax.cond(finite, apply, skip, (grads, opt_state, params))
+    return new_params, new_opt, (~finite).astype(jnp.int32)
 
 
 class Agent:

@@ -39,7 +39,7 @@ from stable_baselines3.common.utils import is_vectorized_observation
 from stable_baselines3.common.utils import set_random_seed as sb3_set_random_seed
 
 from r2i_agent import budget, distributed
-from r2i_agent.agent import TrainState
+from r2i_agent.agent import TrainState, split_key
 from r2i_agent.checks import carry_from_state, check_observations, episode_starts
 from r2i_agent.config import R2IConfig
 from r2i_agent.construction import (
@@ -419,7 +419,7 @@ class R2I(ConstructionMixin, PersistenceMixin, LoopMixin, BaseAlgorithm):
         if deterministic:
             key = self._deterministic_key
         else:
-            self._predict_key, key = jax.random.split(self._predict_key)
+            self._predict_key, key = split_key(self._predict_key)
         state = self.learner.state
         params = (state.wm_params, state.actor_params)
         new_carry, action = agent.policy_step(

@@ -19,7 +19,7 @@ import jax
 import numpy as np
 from stable_baselines3.common.vec_env import VecEnv
 
-from r2i_agent.agent import FLAG_KEYS, Agent, TrainState
+from r2i_agent.agent import FLAG_KEYS, Agent, TrainState, split_key
 from r2i_agent.checks import check_observations, check_rewards
 from r2i_agent.config import R2IConfig
 from r2i_agent.replay import SequenceReplay
@@ -97,7 +97,7 @@ class Learner:
         self.carry = self.agent.initial_carry(self.n_envs)
 
     def next_key(self) -> jax.Array:
-        self.key, key = jax.random.split(self.key)
+        self.key, key = split_key(self.key)
         return key
 
     def acting_params(self, copy: bool = False) -> tuple[Any, Any]:
@@ -323,7 +323,7 @@ def evaluate(
     returns: list[float] = []
     params = (state.wm_params, state.actor_params)
     while len(returns) < n_episodes:
-        key, step_key = jax.random.split(key)
+        key, step_key = split_key(key)
         carry, action = agent.policy_step(
             params, carry, obs_to_dict(agent, obs), episode_start, step_key,
             deterministic=deterministic,

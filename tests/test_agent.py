@@ -8,6 +8,7 @@ once per module (tiny sizes) and every test starts from a fresh ``init`` state.
 
 from __future__ import annotations
 
+from functools import partial
 from typing import Any, NamedTuple
 
 import jax
@@ -18,7 +19,7 @@ import pytest
 from gymnasium import spaces
 
 from r2i_agent.actor_critic import ReturnNorm
-from r2i_agent.agent import Agent, TrainState, guarded_update, world_model_optimizer
+from r2i_agent.agent import Agent, TrainState, guarded_update, split_key, world_model_optimizer
 from r2i_agent.config import R2IConfig, get_preset
 from r2i_agent.world_model import WorldModel, encode_action
 
@@ -250,6 +251,16 @@ def test_nan_batch_does_not_poison_later_updates(s3m: Setup) -> None:
     assert all(np.isfinite(v) for v in jax.device_get(metrics).values())
 
 
+def test_split_key_is_jax_random_split() -> None:
+    """The jitted host-side key stream gives jax.random.split's keys, in order."""
+    key, ref = jax.random.key(7), jax.random.key(7)
+    for _ in range(3):
+        key, sub = split_key(key)
+        ref, ref_sub = jax.random.split(ref)
+        for a, b in ((key, ref), (sub, ref_sub)):
+            np.testing.assert_array_equal(jax.random.key_data(a), jax.random.key_data(b))
+
+
 def test_guarded_update() -> None:
     """Issue 3 §7: guarded_update applies finite updates and drops (and counts) non-finite ones
     (a NaN/inf gradient or a NaN loss)."""
@@ -269,6 +280,48 @@ def test_guarded_update() -> None:
         new, _, skipped = guarded_update(tx, bad_grads, opt, params, loss)
         jax.tree.map(np.testing.assert_array_equal, new, params)
         assert int(skipped) == 1
+
+
+def guarded_update_select(tx, grads, opt_state, params, loss):
+    """The guarded update as it was up to this change (a select on every leaf), verbatim."""
+    updates, new_opt = tx.update(grads, opt_state, params)
+    new_params = optax.apply_updates(params, updates)
+    leaves = jax.tree.leaves(grads)
+    finite = jnp.isfinite(loss) & jnp.all(jnp.stack([jnp.all(jnp.isfinite(x)) for x in leaves]))
+    keep = lambda new, old: jnp.where(finite, new, old)  # noqa: E731
+    return (
+        jax.tree.map(keep, new_params, params),
+        jax.tree.map(keep, new_opt, opt_state),
+        (~finite).astype(jnp.int32),
+    )
+
+
+def test_guarded_update_cond_equals_the_select_path(monkeypatch: pytest.MonkeyPatch) -> None:
+    """The lax.cond guard gives the old select path's results: three train steps of the agent
+    (world model with its SSM parameter groups, actor, critic; Adam states included) from the
+    same seed and batches, the second one holding a NaN (so one update is skipped). XLA
+    fuses the two programs differently, so they agree to float32 rounding (1 ulp seen), not
+    bit for bit."""
+    import r2i_agent.agent as agent_module
+
+    def run() -> Any:
+        setup = _setup("s3m")
+        state = setup.init(jax.random.key(0))
+        for i in range(3):
+            batch = make_batch(setup.agent, i)
+            if i == 1:
+                batch["obs"][0, 3, 0] = np.nan
+            state, metrics = setup.agent.train_step(state, batch, jax.random.key(10 + i))
+        return host_copy(state), jax.device_get(metrics)
+
+    new_state, new_metrics = run()
+    monkeypatch.setattr(agent_module, "guarded_update", guarded_update_select)
+    old_state, old_metrics = run()
+    close = partial(np.testing.assert_allclose, rtol=1e-5, atol=1e-8)
+    jax.tree.map(close, new_state, old_state)
+    jax.tree.map(close, new_metrics, old_metrics)
+    assert int(new_state.updates) == 3
+    assert int(new_state.skipped[0]) == 1  # the NaN batch's world-model update
 
 
 # --------------------------------------------------------------------- optimisers (§3.11)
