@@ -8,8 +8,8 @@ For every (setting, batch shape) it builds three agents, ``s3m`` (parallel scan)
 ``s3m`` with ``scan="sequential"``, compiles their functions, then times them *interleaved*
 (repeat r runs every variant once before repeat r + 1), so each ratio comes from one run:
 
-* ``train_step``: ``Agent.train_step`` (world model + imagination + actor-critic), all variants
-  but the sequential one;
+* ``train_step``: ``Agent.train_step`` (world model + imagination + actor-critic), every
+  variant (the sequential one is what ``scan="auto"``, the default, trains with on a CPU);
 * ``wm_step``: jit of ``value_and_grad(world_model_loss)`` + the world-model optimiser update;
 * ``imagine``: jit of ``Agent.imagine`` from all B*T posterior states (horizon from the config);
 * ``predict``: ``R2I.predict()`` (the SB3 face, numpy in and out) for n_envs 1 and 8.
@@ -257,9 +257,9 @@ class Variant:
         )
         start = {k: jnp.zeros((batch_size * batch_length, *v.shape[2:]), v.dtype)
                  for k, v in post.items()}  # fmt: skip
-        self._fns = {"wm_step": (wm_step, (wm_state.wm_params, wm_state.wm_opt, self.batch, key))}
-        if scan == "parallel":
-            self._fns["train_step"] = (agent._train_step, (init, self.batch, key))
+        self._fns = {"wm_step": (wm_step, (wm_state.wm_params, wm_state.wm_opt, self.batch, key)),
+                     "train_step": (agent._train_step, (init, self.batch, key))}  # fmt: skip
+        if scan == "parallel":  # imagination steps the SSM one step at a time in either mode
             self._fns["imagine"] = (
                 agent.imagine, (wm_state.wm_params, wm_state.actor_params, start, key)
             )  # fmt: skip
@@ -745,8 +745,8 @@ def run(
                     "imag_horizon": v.config.actor_critic.imag_horizon,
                     "train_step_ms": med("train_step"), "wm_step_ms": med("wm_step"),
                     "imagine_ms": med("imagine"),
-                    "flops_per_step": s["train_step"]["flops"]["flops"] if "train_step" in s
-                    else None,
+                    "flops_per_step": s["train_step"]["flops"]["flops"]
+                    if "flops" in s.get("train_step", {}) else None,
                     "train_peak_bytes": ms.get("peak_bytes"),
                     "wm_peak_bytes": s["wm_step"]["memory"].get("peak_bytes"),
                     "device": result["machine"]["device"],
@@ -794,6 +794,9 @@ def ratios(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
             "gru_over_s3m_train": gru["train_step_ms"] / r["train_step_ms"],
             "gru_over_s3m_wm": gru["wm_step_ms"] / r["wm_step_ms"],
             "sequential_over_parallel_wm": seq["wm_step_ms"] / r["wm_step_ms"],
+            # The S3M as scan="auto" trains it on a CPU (None in runs before it was timed).
+            "gru_over_s3m_sequential_train": (gru["train_step_ms"] / seq["train_step_ms"]
+                                              if seq.get("train_step_ms") else None),
         })  # fmt: skip
     return out
 
@@ -869,13 +872,14 @@ def markdown(result: dict[str, Any]) -> str:
             f"{imag_s} | {fmt(r['flops_per_step'] and r['flops_per_step'] / 1e9, '{:.1f}')} | "
             f"{fmt(comp, '{:.1f}')} | {fmt(mem and mem / 2**20)} |"
         )
-    lines += ["", "| setting | B x T | gru/s3m train | gru/s3m WM | sequential/parallel WM |",
-              "|---|---|---|---|---|"]  # fmt: skip
+    lines += ["", "| setting | B x T | gru/s3m train | gru/s3m seq-scan train | gru/s3m WM | "
+              "sequential/parallel WM |", "|---|---|---|---|---|---|"]  # fmt: skip
     for q in result["ratios"]:
         lines.append(
             f"| {q['setting']} | {q['batch_size']} x {q['batch_length']} | "
-            f"{q['gru_over_s3m_train']:.2f} | {q['gru_over_s3m_wm']:.2f} | "
-            f"{q['sequential_over_parallel_wm']:.2f} |"
+            f"{q['gru_over_s3m_train']:.2f} | "
+            f"{fmt(q.get('gru_over_s3m_sequential_train'), '{:.2f}')} | "
+            f"{q['gru_over_s3m_wm']:.2f} | {q['sequential_over_parallel_wm']:.2f} |"
         )
     if result.get("baseline"):
         lines += ["", baseline_markdown(result["baseline"])]

@@ -27,7 +27,10 @@ class SSMConfig:
     dt_min: float = 1e-3
     dt_max: float = 1e-1
     discretization: Literal["bilinear", "zoh"] = "bilinear"
-    scan: Literal["parallel", "sequential"] = "parallel"  # training-time scan over T
+    # Training-time scan over T: "parallel" (the associative scan, paper Appendix C),
+    # "sequential" (lax.scan, the same recurrence), or "auto": parallel on GPU/TPU, sequential
+    # on CPU, where it is the faster of the two (ssm.resolve_scan).
+    scan: Literal["auto", "parallel", "sequential"] = "auto"
     # Scale of C̃'s init: "r2i" std 1/sqrt(P*H), the official code's (its lecun_normal has
     # fan_in P*H; spec §1.3 item 7), or "s5" std 1/sqrt(P), S5's own (sqrt(H) times larger).
     c_init: Literal["r2i", "s5"] = "r2i"
@@ -194,7 +197,7 @@ class R2IConfig:
             raise ValueError(f"reward_bins must be at least 2, got {wm.reward_bins}.")
         choices = {
             "discretization": (ssm.discretization, ("bilinear", "zoh")),
-            "scan": (ssm.scan, ("parallel", "sequential")),
+            "scan": (ssm.scan, ("auto", "parallel", "sequential")),
             "head_features": (wm.head_features, ("output", "full")),
             "c_init": (ssm.c_init, ("r2i", "s5")),
             "reward_head": (wm.reward_head, ("twohot", "symlog_mse")),

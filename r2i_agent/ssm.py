@@ -49,9 +49,9 @@ __all__ = [
     "sequential_scan",
 ]
 
-Mode = Literal["parallel", "sequential", "step"]
+Mode = Literal["auto", "parallel", "sequential", "step"]
 Discretization = Literal["bilinear", "zoh"]
-_MODES = ("parallel", "sequential", "step")
+_MODES = ("auto", "parallel", "sequential", "step")
 
 # The SSM's two projections, B̄u and C̃x, run in full float32 on every backend: on recent NVIDIA
 # GPUs XLA's default float32 matmul is TF32 (a 10-bit mantissa), and B̄u feeds a recurrence of
@@ -333,6 +333,21 @@ def _check_mode(mode: str) -> None:
         raise ValueError(f"mode must be one of {_MODES}, got {mode!r}")
 
 
+def resolve_scan(mode: str) -> str:
+    """``"auto"`` -> the faster training scan on this backend; other modes pass through.
+
+    GPU/TPU: ``"parallel"``, the resettable associative scan (paper Appendix C). CPU:
+    ``"sequential"``, the same recurrence by ``lax.scan``: with one or two cores there is no
+    parallelism for the associative scan's extra work (about 2T combines) to buy, and the
+    sequential scan's train step runs 2-6 % faster and compiles 12-25 % faster at the cpu
+    preset's windows (``benchmarks/results/speed``). Both are exact; tests check them against
+    each other and a float64 loop.
+    """
+    if mode != "auto":
+        return mode
+    return "sequential" if jax.default_backend() == "cpu" else "parallel"
+
+
 class _SSMFields:
     """Shared by the three SSM modules: the ``step`` shorthand, and the kwargs that hand their
     common settings (state size, blocks, dt range, discretisation, C init) to a submodule."""
@@ -374,7 +389,8 @@ class S5SSM(_SSMFields, nn.Module):
         ``log_step``: (P,) ~ U[log dt_min, log dt_max]; Δ = exp(log_step) per state.
 
     Call ``module(u, is_first, x, x_init, mode=...)``:
-        * ``mode="parallel"`` (default) / ``"sequential"``: ``u: float32 (..., T, H)``,
+        * ``mode="parallel"`` (default) / ``"sequential"`` / ``"auto"`` (the faster of the two
+          here, :func:`resolve_scan`): ``u: float32 (..., T, H)``,
           ``is_first: bool (..., T)``, ``x = x0: complex64 (..., P)``,
           ``x_init: complex64 (P,) or (..., P)``;
           returns ``(y: float32 (..., T, H), xs: complex64 (..., T, P))``.
@@ -402,6 +418,7 @@ class S5SSM(_SSMFields, nn.Module):
         mode: Mode = "parallel",
     ) -> tuple[jax.Array, jax.Array]:
         _check_mode(mode)
+        mode = resolve_scan(mode)
         P, J = self.state_size, self.n_blocks
         if P % J != 0:
             raise ValueError(f"state_size {P} must be divisible by n_blocks {J}")
@@ -511,7 +528,8 @@ class SSMStack(_SSMFields, nn.Module):
     """L stacked :class:`SSMLayer` s: the S3M sequence model f_θ (paper §3.1; spec §1.5).
 
     Call ``module(u, is_first, x, x_init, mode=...)``:
-        * ``mode="parallel"`` (default) / ``"sequential"``: ``u: float32 (..., T, H)``,
+        * ``mode="parallel"`` (default) / ``"sequential"`` / ``"auto"`` (the faster of the two
+          here, :func:`resolve_scan`): ``u: float32 (..., T, H)``,
           ``is_first: bool (..., T)``, ``x = x0: complex64 (..., L, P)``,
           ``x_init: complex64 (L, P) or (..., L, P)``;
           returns ``(y_L: float32 (..., T, H), xs: complex64 (..., T, L, P))``.

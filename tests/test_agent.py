@@ -324,6 +324,31 @@ def test_guarded_update_cond_equals_the_select_path(monkeypatch: pytest.MonkeyPa
     assert int(new_state.skipped[0]) == 1  # the NaN batch's world-model update
 
 
+def test_train_step_scans_agree() -> None:
+    """The train step with the parallel scan and with the sequential one (what ``scan="auto"``
+    picks on a CPU): the same seed, state and batch give the same losses and world-model
+    gradients step by step, to float32 rounding (the two sum the recurrence in other orders).
+    Checked on the metrics of three steps; the parameters after one step agree too."""
+    runs = {}
+    for scan in ("parallel", "sequential", "auto"):
+        setup = _setup("s3m", scan=scan)
+        state = setup.init(jax.random.key(0))
+        history = []
+        for i in range(3):
+            state, metrics = setup.agent.train_step(state, make_batch(setup.agent, i),
+                                                    jax.random.key(10 + i))  # fmt: skip
+            history.append(jax.device_get(metrics))
+            if i == 0:
+                first = host_copy(state.wm_params)
+        runs[scan] = history, first
+    (par, par_first), (seq, seq_first) = runs["parallel"], runs["sequential"]
+    for a, b in zip(par, seq):
+        for k in a:
+            np.testing.assert_allclose(a[k], b[k], rtol=2e-4, atol=1e-6, err_msg=k)
+    jax.tree.map(partial(np.testing.assert_allclose, rtol=1e-4, atol=2e-6), par_first, seq_first)
+    jax.tree.map(np.testing.assert_array_equal, runs["auto"], runs["sequential"])
+
+
 # --------------------------------------------------------------------- optimisers (§3.11)
 
 

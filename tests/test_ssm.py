@@ -26,6 +26,7 @@ from r2i_agent.ssm import (
     discretize,
     hippo_n_init,
     resettable_scan,
+    resolve_scan,
     scan_operator,
     scan_step,
     sequential_scan,
@@ -511,6 +512,24 @@ def test_stack_modes_agree(batch, xi_batched, method):
     y_t2, x2 = run(params, u[..., 0, :], d[..., 0], x0, xi, mode="step")
     np.testing.assert_allclose(y_t2, y_par[..., 0, :], atol=2e-5)
     np.testing.assert_allclose(x2, xs_par[..., 0, :, :], atol=2e-5)
+
+
+def test_auto_mode_is_the_sequential_scan_on_cpu():
+    """``mode="auto"`` (the config default) resolves per backend: on this CPU to the
+    sequential scan, whose results it gives bit for bit; explicit modes pass through."""
+    assert jax.default_backend() == "cpu"
+    assert resolve_scan("auto") == "sequential"
+    assert [resolve_scan(m) for m in ("parallel", "sequential", "step")] == [
+        "parallel", "sequential", "step"
+    ]  # fmt: skip
+    m = SSMStack(n_layers=2, state_size=16, n_blocks=2)
+    u, d, x0, xi = _stack_inputs((2,), 9, 8, 2, 16, seed=4, xi_batched=False)
+    params = _jit(m.init)(jax.random.key(0), u, d, x0, xi)
+    run = _jit(m.apply, static_argnames="mode")
+    for a, b in zip(
+        run(params, u, d, x0, xi, mode="auto"), run(params, u, d, x0, xi, mode="sequential")
+    ):
+        np.testing.assert_array_equal(a, b)
 
 
 def test_stack_gradients_finite_and_modes_agree():

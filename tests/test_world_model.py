@@ -39,7 +39,7 @@ def wm_config(sequence_model: str) -> WorldModelConfig:
         deter=D,
         stoch=S,
         classes=K,
-        ssm=SSMConfig(n_layers=L, state_size=P, n_blocks=8),
+        ssm=SSMConfig(n_layers=L, state_size=P, n_blocks=8, scan="parallel"),
         encoder_layers=1,
         encoder_units=16,
         decoder_layers=1,
