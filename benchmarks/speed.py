@@ -2,7 +2,7 @@
 
 One command::
 
-    python benchmarks/speed.py [--quick | --gpu | --cpu] [--baseline REV] [--out DIR]
+    python benchmarks/speed.py [--quick | --gpu | --cpu | --anchor] [--baseline REV] [--out DIR]
 
 For every (setting, batch shape) it builds three agents, ``s3m`` (parallel scan), ``gru`` and
 ``s3m`` with ``scan="sequential"``, compiles their functions, then times them *interleaved*
@@ -122,10 +122,20 @@ PLANS: dict[str, list[tuple[str, list[tuple[int, int]]]]] = {
     # The cpu preset at the windows the face fits to RepeatPrevious-Easy (8 x 128) and
     # MemoryLength-100 (4 x 256); its floor, 16 x 64, was a6c955b's window for every task.
     "cpu": [("cpu", [(8, 128), (4, 256)])],
+    # Issue 17's anchor shape alone: width256 at 4 x 1024 (its full-step, world-model-step
+    # and compile targets).
+    "anchor": [("width256", [(4, 1024)])],
     "tiny": [("tiny", [(2, 4)])],
 }
-REPEATS = {"quick": 2, "full": 5, "gpu": 5, "cpu": 4, "tiny": 1}
-BASELINE_CALLS = {"quick": 3, "full": 3, "gpu": 3, "cpu": 5, "tiny": 2}  # train steps per repeat
+REPEATS = {"quick": 2, "full": 5, "gpu": 5, "cpu": 4, "anchor": 3, "tiny": 1}
+BASELINE_CALLS = {
+    "quick": 3,
+    "full": 3,
+    "gpu": 3,
+    "cpu": 5,
+    "anchor": 2,
+    "tiny": 2,
+}  # train steps per repeat
 VARIANTS = (("s3m", "parallel"), ("gru", "parallel"), ("s3m", "sequential"))
 
 
@@ -667,8 +677,8 @@ def run(
     command: str | None = None,
     stem: str = "speed",
 ) -> dict[str, Any]:
-    """Run plan ``mode`` ("quick", "full", "gpu", "cpu", "tiny"); write ``<stem>.json`` and
-    ``<stem>.png`` (speed.json and speed.png by default).
+    """Run plan ``mode`` ("quick", "full", "gpu", "cpu", "anchor", "tiny"); write
+    ``<stem>.json`` and ``<stem>.png`` (speed.json and speed.png by default).
 
     ``baseline``: a git revision whose train step is timed against this tree's first
     (:func:`baseline_train_steps`, ``calls`` steps per repeat); speed.json is written after
@@ -922,6 +932,7 @@ def main(argv: list[str] | None = None) -> None:
     mode.add_argument("--quick", action="store_true", help="reduced set, at most 5 minutes")
     mode.add_argument("--gpu", action="store_true", help="the GPU recipe (paper-size settings)")
     mode.add_argument("--cpu", action="store_true", help="the cpu preset at its three windows")
+    mode.add_argument("--anchor", action="store_true", help="width256 at 4 x 1024 alone")
     mode.add_argument("--tiny", action="store_true", help="test-sized run")
     parser.add_argument("--out", default=str(study_dir("speed")))
     parser.add_argument("--repeats", type=int, default=None)
@@ -935,7 +946,7 @@ def main(argv: list[str] | None = None) -> None:
                         help="train steps per repeat of the --baseline part")  # fmt: skip
     parser.add_argument("--name", default="speed", help="file stem: <out>/<name>.json, .png")
     args = parser.parse_args(argv)
-    names = ("quick", "gpu", "cpu", "tiny")
+    names = ("quick", "gpu", "cpu", "anchor", "tiny")
     mode_name = next((n for n in names if getattr(args, n)), "full")
     command = " ".join(["python", "benchmarks/speed.py", *(sys.argv[1:] if argv is None else argv)])
     result = run(mode_name, args.out, args.repeats, args.baseline, args.calls, command, args.name)
