@@ -277,3 +277,18 @@ def test_variant_keys_are_short_and_the_default_folders_are_the_studies() -> Non
         with pytest.raises(ValueError):
             common.variant_key(overrides, bad, "xor10")
     assert common.study_dir("soak") == ROOT / "benchmarks" / "results" / "soak"
+
+
+def test_compile_time_child_and_report(tmp_path: pathlib.Path) -> None:
+    """compile_time.py: a fresh child process times the cold train step of this tree's face
+    (scan="auto" is the sequential scan on this CPU); JSON, PNG and table."""
+    ct = _load("compile_time")
+    result = ct.main(["--tiny", "--repeats", "1", "--out", str(tmp_path)])
+    (rec,) = result["records"]
+    assert rec["version"] == "current" and rec["scan"] == "auto"
+    assert rec["scan_resolved"] == "sequential"
+    assert rec["jax_backend"] == "cpu"
+    assert rec["to_first_step_s"] >= rec["lower_s"] + rec["compile_s"] > 0
+    assert json.loads((tmp_path / "compile_time.json").read_text())["summary"]["current"] > 0
+    assert (tmp_path / "compile_time.png").stat().st_size > 0
+    assert "to first step s" in ct.markdown(result)
