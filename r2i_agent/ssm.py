@@ -338,10 +338,11 @@ def resolve_scan(mode: str) -> str:
 
     GPU/TPU: ``"parallel"``, the resettable associative scan (paper Appendix C). CPU:
     ``"sequential"``, the same recurrence by ``lax.scan``: with one or two cores there is no
-    parallelism for the associative scan's extra work (about 2T combines) to buy, and the
-    sequential scan's train step runs 2-6 % faster and compiles 12-25 % faster at the cpu
-    preset's windows (``benchmarks/results/speed``). Both are exact; tests check them against
-    each other and a float64 loop.
+    parallelism for the associative scan's extra work (about 2T combines) to buy. Measured
+    side by side (``benchmarks/results/speed``): the world-model step takes 0.81x the parallel
+    scan's time at width 256, 4 x 1024 (train step 12.5 s against 13.2 s) and 0.83-0.89x at the
+    cpu preset's windows; the train step compiles faster too (``benchmarks/results/
+    compile_time``). Both are exact; tests check them against each other and a float64 loop.
     """
     if mode != "auto":
         return mode
