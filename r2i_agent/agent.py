@@ -119,10 +119,9 @@ def guarded_update(
     """Apply an optax update only if the loss and every gradient are finite.
 
     Returns (params, opt_state, skipped) where ``skipped`` is 1 when the update was dropped.
-    The choice is a ``lax.cond``, not a select per leaf: the same results, and a third of the
+    The choice is a ``lax.cond``, not a select per leaf: the same results, and much less
     compiled code (a select on every parameter and optimiser leaf made XLA repeat the Adam
-    arithmetic in each one's fusion: at width 256 the world model's update compiled to
-    52k lines of HLO in 16-27 s; with the cond, 12.5k in 9 s).
+    arithmetic in each one's fusion; benchmarks/results/compile_time).
     """
     finite = jnp.isfinite(loss) & _all_finite(grads)
 
