@@ -71,7 +71,7 @@ class TrainState(NamedTuple):
 def split_key(key: jax.Array) -> tuple[jax.Array, jax.Array]:
     """``jax.random.split(key)`` as a pair, in one dispatch: the host-side key streams (acting,
     ``predict``, evaluation) advance once per env step, and unpacking the split's array in
-    Python costs two more dispatches (0.14 ms against 0.02 ms here). The same keys."""
+    Python costs two more dispatches (0.14 ms against 0.02 ms, timed by hand). The same keys."""
     new, sub = jax.random.split(key)
     return new, sub
 
