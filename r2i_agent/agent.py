@@ -36,6 +36,7 @@ from r2i_agent.actor_critic import (
 from r2i_agent.config import R2IConfig
 from r2i_agent.sequence import State
 from r2i_agent.spaces import action_spec, obs_spec
+from r2i_agent.ssm import KERNELS
 from r2i_agent.world_model import (
     WorldModel,
     encode_action,
@@ -160,6 +161,7 @@ class Agent:
         self.init = jax.jit(self._init)
         self.train_step = jax.jit(self._train_step, donate_argnums=0)
         self.policy_step = jax.jit(self._policy_step, static_argnames="deterministic")
+        self.acting_params = jax.jit(self._acting_params)
 
     # ------------------------------------------------------------------ shapes
     def dummy_batch(self, batch_size: int, batch_length: int) -> dict[str, np.ndarray]:
@@ -220,6 +222,24 @@ class Agent:
         }
         carry["action"] = np.zeros((n_envs, *self.action_shape), self.action_dtype)
         return carry
+
+    def _acting_params(self, wm_params: Any, actor_params: Any) -> tuple[Any, Any]:
+        """``policy_step``'s parameters (jitted as ``acting_params``): the world model's, plus
+        the S3M layers' step kernels Λ̄, B̄ and C̃ as real matrices (``ssm.step_kernels``).
+
+        They depend on the parameters alone. Computed here once per parameter update, they
+        are not recomputed at every env step. ``policy_step`` gives the same results with the
+        plain parameters (tests/test_agent.py); only its cost differs.
+        """
+        if self.config.world_model.sequence_model != "s3m":
+            return wm_params, actor_params
+        state = self.wm.apply(wm_params, (1,), method=WorldModel.initial)
+        action = encode_action(self.act_spec, np.zeros((1, *self.action_shape), self.action_dtype))
+        _, kernels = self.wm.apply(
+            wm_params, state, action, jax.random.key(0), method=WorldModel.img_step,
+            mutable=[KERNELS],
+        )  # fmt: skip
+        return {**wm_params, **kernels}, actor_params
 
     def _policy_step(
         self,

@@ -420,10 +420,13 @@ class R2I(ConstructionMixin, PersistenceMixin, LoopMixin, BaseAlgorithm):
             key = self._deterministic_key
         else:
             self._predict_key, key = split_key(self._predict_key)
-        state = self.learner.state
-        params = (state.wm_params, state.actor_params)
         new_carry, action = agent.policy_step(
-            params, carry, obs, is_first, key, deterministic=bool(deterministic)
+            self.learner.acting_params(),
+            carry,
+            obs,
+            is_first,
+            key,
+            deterministic=bool(deterministic),
         )
         core_action = np.asarray(action)
         env_action = to_env_action(agent.act_spec, core_action)

@@ -323,6 +323,36 @@ def complex_to_features(x: jax.Array) -> jax.Array:
     return feats.reshape(*x.shape[:-2], -1)
 
 
+KERNELS = "kernels"  # the flax collection of the step kernels (Agent.acting_params)
+KERNEL_NAMES = ("Lambda_bar", "w_in", "w_out")
+
+
+def step_kernels(
+    lam_re: jax.Array,
+    lam_im: jax.Array,
+    B: jax.Array,
+    C: jax.Array,
+    log_step: jax.Array,
+    method: Discretization = "bilinear",
+    clip_eigs: bool = False,
+) -> tuple[jax.Array, jax.Array, jax.Array]:
+    """An S5 layer's parameters -> what its recurrence uses (paper Appendix B).
+
+    Returns Λ̄ complex64 (P,); ``w_in`` float32 (H, 2P) = [Re B̄ᵀ | Im B̄ᵀ], so that B̄u is one
+    real matmul; ``w_out`` float32 (2P, H) = [Re C̃ᵀ ; −Im C̃ᵀ], so that Re(C̃x) =
+    [Re x | Im x] @ w_out. They depend on the parameters alone: acting computes them once per
+    parameter update (the ``"kernels"`` collection) instead of at every env step.
+    """
+    if clip_eigs:
+        lam_re = jnp.minimum(lam_re, -1e-4)
+    Lambda = jax.lax.complex(lam_re, lam_im)
+    B_tilde = jax.lax.complex(B[..., 0], B[..., 1])
+    Lambda_bar, B_bar = discretize(Lambda, B_tilde, jnp.exp(log_step), method)
+    w_in = jnp.concatenate([B_bar.real.T, B_bar.imag.T], axis=1)
+    w_out = jnp.concatenate([C[..., 0].T, -C[..., 1].T], axis=0)
+    return Lambda_bar, w_in, w_out
+
+
 # --------------------------------------------------------------------------------------------
 # flax.linen modules -- paper §3.1 (architecture details), Appendix B; spec §1.3, §1.5
 # --------------------------------------------------------------------------------------------
@@ -398,7 +428,9 @@ class S5SSM(_SSMFields, nn.Module):
         * ``mode="step"``: ``u: (..., H)``, ``is_first: (...)``, ``x = x_prev: (..., P)``;
           returns ``(y: float32 (..., H), x: complex64 (..., P))``.
     ``is_first``, ``x`` and ``x_init`` default to "no resets" and zeros. All modes share the
-    same parameters; :meth:`step` is a shorthand for ``mode="step"``.
+    same parameters; :meth:`step` is a shorthand for ``mode="step"``. In step mode the layer
+    reads Λ̄, ``w_in`` and ``w_out`` (:func:`step_kernels`) from the ``"kernels"`` collection
+    when it holds them, and stores them there when the collection is mutable.
     """
 
     state_size: int
@@ -458,15 +490,18 @@ class S5SSM(_SSMFields, nn.Module):
         D = self.param("D", nn.initializers.normal(stddev=1.0), (H,))
         log_step = self.param("log_step", log_step_init, (P,))
 
-        if self.clip_eigs:
-            lam_re = jnp.minimum(lam_re, -1e-4)
-        Lambda = jax.lax.complex(lam_re, lam_im)
-        B_tilde = jax.lax.complex(B[..., 0], B[..., 1])
-        Lambda_bar, B_bar = discretize(Lambda, B_tilde, jnp.exp(log_step), self.discretization)
+        stored = mode == "step" and self.has_variable(KERNELS, "w_in")
+        if stored:  # precomputed once per parameter update (Agent.acting_params)
+            Lambda_bar, w_in, w_out = (self.get_variable(KERNELS, n) for n in KERNEL_NAMES)
+        else:
+            Lambda_bar, w_in, w_out = step_kernels(
+                lam_re, lam_im, B, C, log_step, self.discretization, self.clip_eigs
+            )
+            if mode == "step" and self.is_mutable_collection(KERNELS):
+                for name, value in zip(KERNEL_NAMES, (Lambda_bar, w_in, w_out)):
+                    self.put_variable(KERNELS, name, value)
 
-        # Bu via one real matmul: u @ [Re B̄ᵀ | Im B̄ᵀ] -> (..., 2P).
-        w_in = jnp.concatenate([B_bar.real.T, B_bar.imag.T], axis=1).astype(u.dtype)
-        bu_ri = jnp.matmul(u, w_in, precision=SSM_PRECISION)
+        bu_ri = jnp.matmul(u, w_in.astype(u.dtype), precision=SSM_PRECISION)
         bu = jax.lax.complex(bu_ri[..., :P], bu_ri[..., P:])
 
         seq_shape = u.shape[:-1]  # (..., T) or (...) in step mode
@@ -485,10 +520,8 @@ class S5SSM(_SSMFields, nn.Module):
         else:
             xs = sequential_scan(Lambda_bar, bu, is_first, x, x_init)
 
-        # y = Re(C̃ x) + D ⊙ u via one real matmul: [Re x | Im x] @ [Re C̃ᵀ ; −Im C̃ᵀ].
-        w_out = jnp.concatenate([C[..., 0].T, -C[..., 1].T], axis=0).astype(u.dtype)
         x_ri = jnp.concatenate([xs.real, xs.imag], axis=-1).astype(u.dtype)
-        y = jnp.matmul(x_ri, w_out, precision=SSM_PRECISION) + D * u
+        y = jnp.matmul(x_ri, w_out.astype(u.dtype), precision=SSM_PRECISION) + D * u
         return y, xs
 
 

@@ -75,6 +75,7 @@ class Learner:
         self.obs: Any = None
         self.episode_start = np.ones(self.n_envs, bool)
         self.carry = self.agent.initial_carry(self.n_envs)
+        self._acting: tuple[Any, Any] = (None, None)  # (train state, its acting params)
         self.pending_action: np.ndarray | None = None  # sent by step_async, not yet collected
         self.last_action = np.zeros(0)  # the core action of the last collected step
         self.last_metrics: dict[str, float] = {}
@@ -101,9 +102,13 @@ class Learner:
         return key
 
     def acting_params(self, copy: bool = False) -> tuple[Any, Any]:
-        """``(wm_params, actor_params)`` the policy acts with; ``copy``: arrays of their own,
-        which a train step (it donates the state) does not delete."""
-        params = (self.state.wm_params, self.state.actor_params)
+        """``(wm variables, actor_params)`` the policy acts with (``Agent.acting_params``,
+        computed once per train state); ``copy``: arrays of their own, which a train step (it
+        donates the state) does not delete."""
+        if self._acting[0] is not self.state:
+            state = self.state
+            self._acting = (state, self.agent.acting_params(state.wm_params, state.actor_params))
+        params = self._acting[1]
         return jax.tree.map(jax.numpy.copy, params) if copy else params
 
     def act(self, random: bool, params: tuple[Any, Any] | None = None) -> np.ndarray:
@@ -321,7 +326,7 @@ def evaluate(
     key = jax.random.key(seed)
     running = np.zeros(venv.num_envs)
     returns: list[float] = []
-    params = (state.wm_params, state.actor_params)
+    params = agent.acting_params(state.wm_params, state.actor_params)
     while len(returns) < n_episodes:
         key, step_key = split_key(key)
         carry, action = agent.policy_step(

@@ -205,6 +205,42 @@ def test_policy_step_compiles_once_and_resets(s3m: Setup) -> None:
     assert agent.policy_step._cache_size() == 2  # deterministic True / False
 
 
+@pytest.mark.parametrize("model_name", ["s3m", "gru"])
+def test_acting_params_give_the_plain_parameters_results(
+    model_name: str, request: pytest.FixtureRequest
+) -> None:
+    """``acting_params`` (the S3M's step kernels, computed once per update) is a speed-up
+    only: ten policy steps from the same seed, carry and observations give the same states
+    and actions as the plain parameters, with and without resets; the GRU gets its
+    parameters back unchanged."""
+    setup = request.getfixturevalue(model_name)
+    agent = setup.agent
+    state = setup.init(jax.random.key(11))
+    plain = (state.wm_params, state.actor_params)
+    acting = agent.acting_params(*plain)
+    if model_name == "s3m":
+        kernels = acting[0]["kernels"]["dynamics"]["stack"]["layer_0"]["ssm"]
+        assert set(kernels) == {"Lambda_bar", "w_in", "w_out"}
+        assert kernels["w_in"].shape == (32, 2 * P) and kernels["w_out"].shape == (2 * P, 32)
+    else:
+        assert set(acting[0]) == {"params"}
+    rng = np.random.default_rng(12)
+    n = 4
+    carries = [agent.initial_carry(n)] * 2
+    for i in range(10):
+        obs = {"obs": rng.normal(size=(n, OBS)).astype(np.float32)}
+        first = rng.random(n) < 0.2 if i else np.ones(n, bool)
+        outs = [
+            agent.policy_step(p, c, obs, first, jax.random.key(i), deterministic=i % 2 == 0)
+            for p, c in zip((plain, acting), carries)
+        ]
+        (carry_a, act_a), (carry_b, act_b) = outs
+        np.testing.assert_array_equal(act_a, act_b)
+        for k in carry_a:
+            np.testing.assert_allclose(carry_a[k], carry_b[k], rtol=1e-6, atol=1e-6, err_msg=k)
+        carries = [carry_a, carry_b]
+
+
 # --------------------------------------------------------------- non-finite protection
 
 

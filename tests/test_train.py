@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import gymnasium as gym
+import jax
 import numpy as np
 import pytest
 from stable_baselines3.common.vec_env import DummyVecEnv
@@ -59,3 +60,19 @@ def test_train_steps_follow_the_train_ratio(prefilled) -> None:
     learner.learn(40)
     assert learner.env_steps == 80 and learner.train_steps == 10
     assert all(np.isfinite(v) for v in learner.last_metrics.values())
+
+
+def test_acting_params_follow_the_train_state(prefilled) -> None:
+    """The policy acts with the current parameters' step kernels: computed once per train
+    state, and again after a train step replaces it."""
+    learner, _ = prefilled["c"]
+    first = learner.acting_params()
+    assert learner.acting_params() is first and "kernels" in first[0]
+    learner.learn(learner.env_steps + 2 * N_ENVS)  # past the prefill: train steps run
+    assert learner.train_steps > 0
+    after = learner.acting_params()
+    assert after is not first
+    state = learner.state
+    expected = learner.agent.acting_params(state.wm_params, state.actor_params)
+    for a, b in zip(jax.tree.leaves(after), jax.tree.leaves(expected)):
+        np.testing.assert_array_equal(a, b)
