@@ -292,3 +292,23 @@ def test_compile_time_child_and_report(tmp_path: pathlib.Path) -> None:
     assert json.loads((tmp_path / "compile_time.json").read_text())["summary"]["current"] > 0
     assert (tmp_path / "compile_time.png").stat().st_size > 0
     assert "to first step s" in ct.markdown(result)
+
+
+def test_predict_latency_report(tmp_path: pathlib.Path) -> None:
+    """predict_latency.py: predict timed for both models at n_envs 1 and 8, and the 8-env
+    policy step profiled (device time, ops by part, FLOPs, bytes, memory floor); JSON, PNG and
+    tables."""
+    pl = _load("predict_latency")
+    result = pl.main(["--tiny", "--out", str(tmp_path)])
+    keys = {(r["sequence_model"], r["n_envs"]) for r in result["latency"]}
+    assert keys == {(m, n) for m in ("s3m", "gru") for n in (1, 8)}
+    assert all(r["current"]["median_ms"] > 0 for r in result["latency"])
+    for p in result["profile"]:
+        assert p["n_envs"] == 8 and p["flops"] > 0 and p["bytes_accessed"] > 0
+        assert 0 < p["device_ms"] and p["op_ms_total"] > 0 and p["memory_floor"]["ms"] > 0
+        assert p["op_ms_by_part"] and "random numbers (threefry)" in p["op_ms_by_part"]
+    s3m = next(p for p in result["profile"] if p["sequence_model"] == "s3m")
+    assert "SSM layers: B̄u, C̃x and the recurrence" in s3m["op_ms_by_part"]
+    assert not json.loads((tmp_path / "predict_latency.json").read_text())["partial"]
+    assert (tmp_path / "predict_latency.png").stat().st_size > 0
+    assert "policy step on device ms" in pl.markdown(result)
