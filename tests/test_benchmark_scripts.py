@@ -305,7 +305,7 @@ def test_predict_latency_report(tmp_path: pathlib.Path) -> None:
     assert all(r["current"]["median_ms"] > 0 for r in result["latency"])
     for p in result["profile"]:
         assert p["n_envs"] == 8 and p["flops"] > 0 and p["bytes_accessed"] > 0
-        assert 0 < p["device_ms"] and p["op_ms_total"] > 0 and p["memory_floor"]["ms"] > 0
+        assert p["device_ms"] > 0 and p["op_ms_total"] > 0 and p["memory_floor"]["ms"] > 0
         assert p["op_ms_by_part"] and "random numbers (threefry)" in p["op_ms_by_part"]
     s3m = next(p for p in result["profile"] if p["sequence_model"] == "s3m")
     assert "SSM layers: B̄u, C̃x and the recurrence" in s3m["op_ms_by_part"]
