@@ -430,7 +430,8 @@ class S5SSM(_SSMFields, nn.Module):
     ``is_first``, ``x`` and ``x_init`` default to "no resets" and zeros. All modes share the
     same parameters; :meth:`step` is a shorthand for ``mode="step"``. In step mode the layer
     reads Λ̄, ``w_in`` and ``w_out`` (:func:`step_kernels`) from the ``"kernels"`` collection
-    when it holds them, and stores them there when the collection is mutable.
+    when it holds them, and stores them there when the collection is mutable (never at
+    ``init``: the parameters hold no kernels).
     """
 
     state_size: int
@@ -497,7 +498,11 @@ class S5SSM(_SSMFields, nn.Module):
             Lambda_bar, w_in, w_out = step_kernels(
                 lam_re, lam_im, B, C, log_step, self.discretization, self.clip_eigs
             )
-            if mode == "step" and self.is_mutable_collection(KERNELS):
+            if (
+                mode == "step"
+                and self.is_mutable_collection(KERNELS)
+                and not self.is_initializing()
+            ):
                 for name, value in zip(KERNEL_NAMES, (Lambda_bar, w_in, w_out)):
                     self.put_variable(KERNELS, name, value)
 

@@ -217,6 +217,7 @@ def test_acting_params_give_the_plain_parameters_results(
     agent = setup.agent
     state = setup.init(jax.random.key(11))
     plain = (state.wm_params, state.actor_params)
+    assert set(state.wm_params) == {"params"}  # init stores no kernels in the train state
     acting = agent.acting_params(*plain)
     if model_name == "s3m":
         kernels = acting[0]["kernels"]["dynamics"]["stack"]["layer_0"]["ssm"]
