@@ -161,7 +161,7 @@ class Agent:
         self.init = jax.jit(self._init)
         self.train_step = jax.jit(self._train_step, donate_argnums=0)
         self.policy_step = jax.jit(self._policy_step, static_argnames="deterministic")
-        self.acting_params = jax.jit(self._acting_params)
+        self._acting_params_jit = jax.jit(self._acting_params)
 
     # ------------------------------------------------------------------ shapes
     def dummy_batch(self, batch_size: int, batch_length: int) -> dict[str, np.ndarray]:
@@ -223,16 +223,19 @@ class Agent:
         carry["action"] = np.zeros((n_envs, *self.action_shape), self.action_dtype)
         return carry
 
-    def _acting_params(self, wm_params: Any, actor_params: Any) -> tuple[Any, Any]:
-        """``policy_step``'s parameters (jitted as ``acting_params``): the world model's, plus
-        the S3M layers' step kernels Λ̄, B̄ and C̃ as real matrices (``ssm.step_kernels``).
+    def acting_params(self, wm_params: Any, actor_params: Any) -> tuple[Any, Any]:
+        """``policy_step``'s parameters: the world model's, plus the S3M layers' step kernels
+        Λ̄, B̄ and C̃ as real matrices (``ssm.step_kernels``); the GRU's are returned as given.
 
-        They depend on the parameters alone. Computed here once per parameter update, they
-        are not recomputed at every env step. ``policy_step`` gives the same results with the
-        plain parameters (tests/test_agent.py); only its cost differs.
+        The kernels depend on the parameters alone. Computed here once per parameter update,
+        they are not recomputed at every env step. ``policy_step`` gives the same results with
+        the plain parameters (tests/test_agent.py); only its cost differs.
         """
         if self.config.world_model.sequence_model != "s3m":
             return wm_params, actor_params
+        return self._acting_params_jit(wm_params, actor_params)
+
+    def _acting_params(self, wm_params: Any, actor_params: Any) -> tuple[Any, Any]:
         state = self.wm.apply(wm_params, (1,), method=WorldModel.initial)
         action = encode_action(self.act_spec, np.zeros((1, *self.action_shape), self.action_dtype))
         _, kernels = self.wm.apply(
