@@ -208,7 +208,8 @@ def status_table() -> str:
 # The order of the study pages; a study not named here comes after these, alphabetically.
 STUDY_ORDER = [
     "long_memory", "memory", "popgym", "core_curve", "memory_diagnosis", "xor_probe",
-    "dmc_learning", "speed", "learn_profile", "construction", "env_throughput", "soak",
+    "dmc_learning", "speed", "learn_profile", "predict_latency", "construction",
+    "env_throughput", "soak",
 ]  # fmt: skip
 
 
