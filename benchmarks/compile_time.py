@@ -43,20 +43,13 @@ def child(setting: str, batch_size: int, batch_length: int) -> dict[str, Any]:
     import jax
     import speed
 
-    from r2i_agent import R2I
-
-    model = R2I(speed.ENV_ID, preset=speed.setting_preset(setting), seed=0,
-                **speed.SIZES[setting])  # fmt: skip
-    agent = model._agent
-    batch = jax.device_put(speed.random_batch(agent, batch_size, batch_length))
-    key = jax.random.key(0)
-    t0 = time.perf_counter()
-    lowered = agent.train_step.lower(model.train_state, batch, key)
-    t1 = time.perf_counter()
-    compiled = lowered.compile()
+    built = speed.compiled_train_step(speed.ENV_ID, speed.setting_preset(setting),
+                                      speed.SIZES[setting], batch_size, batch_length)  # fmt: skip
+    compiled, model = built["compiled"], built["model"]
     t2 = time.perf_counter()
-    state, _ = jax.block_until_ready(compiled(model.train_state, batch, key))
+    state, _ = jax.block_until_ready(compiled(*built["args"]))
     t3 = time.perf_counter()
+    _, batch, key = built["args"]
     jax.block_until_ready(compiled(state, batch, key))
     t4 = time.perf_counter()
     import r2i_agent
@@ -67,8 +60,10 @@ def child(setting: str, batch_size: int, batch_length: int) -> dict[str, Any]:
         resolve_scan = str
     first, second = t3 - t2, t4 - t3
     scan = model.config.world_model.ssm.scan
-    return {"lower_s": t1 - t0, "compile_s": t2 - t1, "first_call_s": first,
-            "second_call_s": second, "to_first_step_s": t2 - t0 + max(0.0, first - second),
+    lower_s, compile_s = built["lower_s"], built["compile_s"]
+    return {"lower_s": lower_s, "compile_s": compile_s, "first_call_s": first,
+            "second_call_s": second,
+            "to_first_step_s": lower_s + compile_s + max(0.0, first - second),
             "scan": scan, "scan_resolved": resolve_scan(scan), "module_file": r2i_agent.__file__,
             "jax_backend": jax.default_backend()}  # fmt: skip
 

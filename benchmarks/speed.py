@@ -595,20 +595,37 @@ def compare_versions(
     return out
 
 
-def train_step_worker(task: dict[str, Any]) -> tuple[dict[str, Any], Callable]:
-    """Worker factory: the setting's agent through this version's ``R2I(env, preset=...,
-    **overrides)``, its jitted train step compiled on a random batch of the task's shape (the
-    face's own window is not used), then ``serve({"calls": K})`` times K steps."""
+def compiled_train_step(
+    env_id: str, preset: str, overrides: dict[str, Any], batch_size: int, batch_length: int
+) -> dict[str, Any]:
+    """This version's ``R2I(env_id, preset=..., **overrides)`` and its jitted train step,
+    lowered and compiled on one random batch of the given shape (the face's own window is
+    not used). Returns the model, ``compiled``, its ``args`` (state, batch, key), and the
+    seconds of ``lower_s`` and ``compile_s``. Used by both versions' workers and by
+    ``compile_time.py``, so it calls only what every version's face has."""
     from r2i_agent import R2I
 
-    model = R2I(task["env_id"], preset=task["preset"], seed=0, **task["overrides"])
+    model = R2I(env_id, preset=preset, seed=0, **overrides)
     agent = model._agent
-    batch = jax.device_put(random_batch(agent, task["batch_size"], task["batch_length"]))
+    batch = jax.device_put(random_batch(agent, batch_size, batch_length))
     key = jax.random.key(0)
-    state = model.train_state
     t0 = time.perf_counter()
-    compiled = agent.train_step.lower(state, batch, key).compile()
-    compile_s = time.perf_counter() - t0
+    lowered = agent.train_step.lower(model.train_state, batch, key)
+    t1 = time.perf_counter()
+    compiled = lowered.compile()
+    t2 = time.perf_counter()
+    return {"model": model, "compiled": compiled, "args": (model.train_state, batch, key),
+            "lower_s": t1 - t0, "compile_s": t2 - t1}  # fmt: skip
+
+
+def train_step_worker(task: dict[str, Any]) -> tuple[dict[str, Any], Callable]:
+    """Worker factory: :func:`compiled_train_step` of the task, then ``serve({"calls": K})``
+    times K steps."""
+    built = compiled_train_step(task["env_id"], task["preset"], task["overrides"],
+                                task["batch_size"], task["batch_length"])  # fmt: skip
+    compiled, model = built["compiled"], built["model"]
+    state, batch, key = built["args"]
+    compile_s = built["lower_s"] + built["compile_s"]
     first_s, (state, _) = _timed(compiled, state, batch, key)
     holder = [state]
 
