@@ -684,6 +684,38 @@ def print_report(result: dict[str, Any], table: str, out: str, name: str) -> Non
     print(f"\nwall {result['wall_s']:.0f} s; wrote {out}/{name}.json and {name}.png")
 
 
+def op_times(
+    compiled: Any, args: tuple, calls: int, part_of: Callable[[str], str]
+) -> dict[str, float]:
+    """Seconds per call of a compiled JAX function's XLA ops, summed by ``part_of(op_name)``
+    (the ``op_name`` metadata, i.e. the jitted function's named scopes and modules), from one
+    ``jax.profiler`` trace of ``calls`` calls after a warm-up call."""
+    import collections
+    import glob
+    import gzip
+    import re
+    import tempfile
+
+    import jax
+
+    pattern = r"^\s+%([\w.\-]+) = .*?metadata=\{op_name=\"([^\"]+)\""
+    names = {m.group(1): m.group(2) for m in re.finditer(pattern, compiled.as_text(), re.M)}
+    jax.block_until_ready(compiled(*args))
+    with tempfile.TemporaryDirectory() as folder:
+        jax.profiler.start_trace(folder)
+        for _ in range(calls):
+            jax.block_until_ready(compiled(*args))
+        jax.profiler.stop_trace()
+        trace = sorted(glob.glob(f"{folder}/plugins/profile/*/*.trace.json.gz"))[-1]
+        with gzip.open(trace) as file:
+            events = json.load(file)["traceEvents"]
+    seconds: collections.Counter[str] = collections.Counter()
+    for event in events:
+        if event.get("ph") == "X" and event.get("name") in names:
+            seconds[part_of(names[event["name"]])] += event["dur"] / 1e6 / calls
+    return dict(seconds.most_common())
+
+
 def pyplot() -> Any:
     """``matplotlib.pyplot`` with the non-interactive Agg backend selected."""
     import matplotlib

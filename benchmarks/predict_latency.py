@@ -25,17 +25,12 @@ reading that many weight bytes once takes on this machine. Writes ``predict_late
 from __future__ import annotations
 
 import argparse
-import collections
 import contextlib
-import glob
-import gzip
 import json
 import os
 import pathlib
-import re
 import statistics
 import sys
-import tempfile
 import time
 from typing import Any
 
@@ -117,9 +112,6 @@ def profile(setting: str, model_name: str, n_envs: int, calls: int) -> dict[str,
     carry = dict(zip(model._state_keys, state))
     args = jax.device_put((params, carry, obs_core, np.zeros(n_envs, bool), jax.random.key(0)))
     compiled = agent.policy_step.lower(*args, deterministic=False).compile()
-    text = compiled.as_text()
-    pattern = r"^\s+%([\w.\-]+) = .*?metadata=\{op_name=\"([^\"]+)\""
-    names = {m.group(1): m.group(2) for m in re.finditer(pattern, text, re.M)}
     cost = compiled.cost_analysis()
     cost = cost[0] if isinstance(cost, list | tuple) else cost
 
@@ -139,18 +131,8 @@ def profile(setting: str, model_name: str, n_envs: int, calls: int) -> dict[str,
         _, holder[0] = model.predict(obs, state=holder[0], episode_start=starts)
 
     predict_ms = median_ms(call_predict, calls)
-    with tempfile.TemporaryDirectory() as folder:
-        jax.profiler.start_trace(folder)
-        for _ in range(calls):
-            jax.block_until_ready(compiled(*args))
-        jax.profiler.stop_trace()
-        trace = sorted(glob.glob(f"{folder}/plugins/profile/*/*.trace.json.gz"))[-1]
-        with gzip.open(trace) as file:
-            events = json.load(file)["traceEvents"]
-    by_part: collections.Counter[str] = collections.Counter()
-    for event in events:
-        if event.get("ph") == "X" and event.get("name") in names:
-            by_part[part_of(names[event["name"]])] += event["dur"] / 1e3 / calls
+    seconds = common.op_times(compiled, args, calls, part_of)
+    by_part = {part: 1e3 * sec for part, sec in seconds.items()}
     param_bytes = sum(x.nbytes for x in jax.tree.leaves(params))
     # The memory floor: (8, K) @ (K, N) float32 with K * N * 4 = the step's bytes accessed.
     k = 2048
@@ -163,7 +145,7 @@ def profile(setting: str, model_name: str, n_envs: int, calls: int) -> dict[str,
     return {
         "setting": setting, "sequence_model": model_name, "n_envs": n_envs, "calls": calls,
         "predict_ms": predict_ms, "device_ms": device_ms, "host_ms": predict_ms - device_ms,
-        "op_ms_by_part": dict(by_part.most_common()), "op_ms_total": sum(by_part.values()),
+        "op_ms_by_part": by_part, "op_ms_total": sum(by_part.values()),
         "flops": float(cost.get("flops", 0.0)),
         "bytes_accessed": float(cost.get("bytes accessed", 0.0)),
         "acting_param_bytes": param_bytes,

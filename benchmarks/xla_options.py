@@ -26,16 +26,11 @@ name. Writes ``xla_options.json`` and ``.png`` to ``--out`` and prints a table.
 from __future__ import annotations
 
 import argparse
-import collections
-import glob
-import gzip
 import json
 import os
 import pathlib
-import re
 import statistics
 import sys
-import tempfile
 import time
 from typing import Any
 
@@ -129,22 +124,7 @@ def scope_of(op_name: str) -> str:
 def breakdown(fn: Any, args: tuple, calls: int = 3) -> dict[str, float]:
     """Seconds per call of the default compiled copy, by :func:`scope_of` (profiler trace)."""
     compiled = jax.jit(fn).lower(*args).compile()
-    pattern = r"^\s+%([\w.\-]+) = .*?metadata=\{op_name=\"([^\"]+)\""
-    names = {m.group(1): m.group(2) for m in re.finditer(pattern, compiled.as_text(), re.M)}
-    jax.block_until_ready(compiled(*args))
-    with tempfile.TemporaryDirectory() as folder:
-        jax.profiler.start_trace(folder)
-        for _ in range(calls):
-            jax.block_until_ready(compiled(*args))
-        jax.profiler.stop_trace()
-        trace = sorted(glob.glob(f"{folder}/plugins/profile/*/*.trace.json.gz"))[-1]
-        with gzip.open(trace) as file:
-            events = json.load(file)["traceEvents"]
-    seconds: collections.Counter[str] = collections.Counter()
-    for event in events:
-        if event.get("ph") == "X" and event.get("name") in names:
-            seconds[scope_of(names[event["name"]])] += event["dur"] / 1e6 / calls
-    return dict(seconds.most_common())
+    return common.op_times(compiled, args, calls, scope_of)
 
 
 def run(mode: str, out: str | os.PathLike[str], repeats: int | None = None) -> dict[str, Any]:
