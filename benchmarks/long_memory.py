@@ -101,7 +101,8 @@ def finish(record: dict[str, Any]) -> dict[str, Any]:
 
 
 def summary(result: dict[str, Any]) -> list[dict[str, Any]]:
-    """Per (task, agent): seeds, final returns, success, env steps, wall time, partial runs."""
+    """Per (task, agent), in the plan's task and agent order: seeds, final returns, success, env
+    steps, wall time, partial runs."""
     rows: dict[tuple[str, str], dict[str, Any]] = {}
     for r in result["records"]:
         row = rows.setdefault((r["task"], r["agent"]), {"task": r["task"], "agent": r["agent"],
@@ -113,7 +114,11 @@ def summary(result: dict[str, Any]) -> list[dict[str, Any]]:
         row["steps"].append(r["env_steps"])
         row["wall"].append(r["wall_s"])
         row["partial"] += int(bool(r.get("partial")))
-    return list(rows.values())
+    tasks = [t for t, _ in TASKS]
+    names = [a.name for a in agents({}, {})]
+    return sorted(rows.values(), key=lambda row: (
+        tasks.index(row["task"]) if row["task"] in tasks else len(tasks),
+        names.index(row["agent"]) if row["agent"] in names else len(names)))  # fmt: skip
 
 
 def markdown(result: dict[str, Any]) -> str:

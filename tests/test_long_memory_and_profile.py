@@ -75,6 +75,21 @@ def test_long_memory_table_marks_stopped_runs_and_targets(long_memory: ModuleTyp
     assert ml["success"] == 0.75
 
 
+def test_long_memory_table_rows_follow_the_plan_order(long_memory: ModuleType) -> None:
+    """Merged runs arrive in any order; the table lists tasks, then agents, as the plan does."""
+
+    def rec(task: str, agent: str) -> dict:
+        return {"task": task, "agent": agent, "final_return": 0.0, "success": None,
+                "env_steps": 8, "wall_s": 1.0, "seed": 0, "curve": []}  # fmt: skip
+
+    records = [rec("MemoryLength-100", "recurrent-ppo"), rec("MemoryLength-100", "r2i"),
+               rec("RepeatPrevious-Hard", "dreamerv3-gru"),
+               rec("RepeatPrevious-Medium", "r2i")]  # fmt: skip
+    rows = [(r["task"], r["agent"]) for r in long_memory.summary({"records": records})]
+    assert rows == [("RepeatPrevious-Medium", "r2i"), ("RepeatPrevious-Hard", "dreamerv3-gru"),
+                    ("MemoryLength-100", "r2i"), ("MemoryLength-100", "recurrent-ppo")]  # fmt: skip
+
+
 def test_long_memory_tasks_are_registered(long_memory: ModuleType) -> None:
     import gymnasium as gym
 
