@@ -142,9 +142,10 @@ def markdown(result: dict[str, Any]) -> str:
 
 
 def plot(result: dict[str, Any], path: pathlib.Path) -> None:
-    """Evaluation return against env steps, one panel per task, one line per run."""
+    """Evaluation return against env steps, one panel per task (in the plan's order), one line
+    per run."""
     plt = common.pyplot()
-    tasks = list(dict.fromkeys(r["task"] for r in result["records"])) or ["(none)"]
+    tasks = list(dict.fromkeys(row["task"] for row in summary(result))) or ["(none)"]
     cols = min(3, len(tasks))
     rows = -(-len(tasks) // cols)
     fig, axes = plt.subplots(rows, cols, figsize=(4.2 * cols, 3.4 * rows), squeeze=False)
