@@ -97,13 +97,24 @@ def _memory_rows() -> list[list[str]]:
     return rows
 
 
+# A MemoryLength run without a target counts as solved at MemoryLength-200's target success.
+SOLVED = 0.8
+
+
+def _memory_length(task: str) -> tuple[bool, int]:
+    """The other tasks first, in their order; then MemoryLength by L."""
+    family, _, length = task.rpartition("-")
+    return (family == "MemoryLength", int(length) if family == "MemoryLength" else 0)
+
+
 def _long_memory_rows() -> list[list[str]]:
     data = _load("long_memory/long_memory.json")
     records, hw, targets = data["records"], _hardware(data["machine"]), data["targets"]
     names = {"r2i": "R2I", "dreamerv3-gru": "GRU", "r2i-paper-loss": "paper-loss R2I",
              "recurrent-ppo": "PPO"}  # fmt: skip
     rows = []
-    for task in dict.fromkeys(r["task"] for r in records):
+    tasks = list(dict.fromkeys(r["task"] for r in records))
+    for task in sorted(tasks, key=_memory_length):
         runs = [r for r in records if r["task"] == task]
         steps = "/".join(sorted({f"{r['env_steps']:,}" for r in runs}))
         cells = []
@@ -112,7 +123,7 @@ def _long_memory_rows() -> list[list[str]]:
             if not mine:
                 continue
             if mine[0].get("success") is not None:
-                won = sum(r["success"] >= targets[task] for r in mine)
+                won = sum(r["success"] >= targets.get(task, SOLVED) for r in mine)
                 cells.append(f"{label} {won}/{len(mine)}")
             else:
                 returns = ", ".join(f"{r['final_return']:.2f}" for r in mine)
