@@ -527,7 +527,7 @@ RUN_FIELDS = ("command", "code", "started", "wall_s", "machine", "load_average_e
 def merge_results(
     name: str, parts: Sequence[dict[str, Any]], out: str | os.PathLike[str],
     plot: Callable[[dict[str, Any], pathlib.Path], None], command: str | None = None,
-    free: Sequence[str] = (),
+    free: Sequence[str] = (), order: tuple[Sequence[str], Sequence[str]] = ((), ()),
 ) -> dict[str, Any]:  # fmt: skip
     """Combine runs of one plan (same mode and budget; other tasks, seeds or agents) into one.
 
@@ -537,7 +537,9 @@ def merge_results(
 
     An agent in several parts must have the same kwargs in each. Each part's run fields
     (command, code, machine, wall time) go to ``merged_from``; the records, each (agent, task,
-    seed) at most once, are ordered by task (first seen first), agent and seed. Writes
+    seed) at most once, are ordered by task, agent and seed: tasks and agents in ``order``'s
+    (the plan's task and agent names) first, in that order, then the others as first seen;
+    so readers can keep the file's order. Writes
     ``<out>/<name>.json`` and ``.png``. Raises :class:`PlanError` if the parts are not runs of
     one plan.
     """
@@ -569,7 +571,13 @@ def merge_results(
                                 "(a duplicate run).")  # fmt: skip
             seen.add(ident)
             records.append(rec)
-    tasks = list(dict.fromkeys(t for part in parts for t in part["budget"]["tasks"]))
+
+    def planned(names: Sequence[str], plan_names: Sequence[str]) -> list[str]:
+        return sorted(dict.fromkeys(names), key=lambda n: (
+            plan_names.index(n) if n in plan_names else len(plan_names)))  # fmt: skip
+
+    tasks = planned([t for part in parts for t in part["budget"]["tasks"]], order[0])
+    agents = {n: agents[n] for n in planned(list(agents), order[1])}
     seeds = sorted({s for part in parts for s in part["budget"]["seeds"]})
     rank = {agent_name: i for i, agent_name in enumerate(agents)}
     records.sort(key=lambda r: (tasks.index(r["task"]), rank[r["agent"]], r["seed"]))
@@ -655,12 +663,14 @@ def run_main(
     markdown: Callable[[dict[str, Any]], str],
     plot: Callable[[dict[str, Any], pathlib.Path], None],
     merge_free: Sequence[str] = (),
+    merge_order: tuple[Sequence[str], Sequence[str]] = ((), ()),
 ) -> dict[str, Any]:
     """Parse ``argv``, call ``run`` in the mode ``mode(args)`` picks (or, with ``--merge``,
     :func:`merge_results`), print its report.
 
     ``parser`` has the options of :func:`add_run_arguments`; ``run`` takes ``(mode, out, steps,
-    seeds, r2i_train_ratio, command, only_tasks, only_agents)``. Returns the result.
+    seeds, r2i_train_ratio, command, only_tasks, only_agents)``; ``merge_free`` and
+    ``merge_order`` go to :func:`merge_results` as ``free`` and ``order``. Returns the result.
     """
     args = parser.parse_args(argv)
     args.out = args.out or str(study_dir(name))
@@ -668,7 +678,7 @@ def run_main(
     try:
         if args.merge:
             parts = [load_result(path) for path in args.merge]
-            result = merge_results(name, parts, args.out, plot, command, merge_free)
+            result = merge_results(name, parts, args.out, plot, command, merge_free, merge_order)
         else:
             result = run(mode(args), args.out, args.steps, args.seeds, args.r2i_train_ratio,
                          command, args.tasks, args.agents)  # fmt: skip

@@ -101,8 +101,8 @@ def finish(record: dict[str, Any]) -> dict[str, Any]:
 
 
 def summary(result: dict[str, Any]) -> list[dict[str, Any]]:
-    """Per (task, agent), in the plan's task and agent order: seeds, final returns, success, env
-    steps, wall time, partial runs."""
+    """Per (task, agent), in the file's order (the plan's; ``--merge`` keeps it): seeds, final
+    returns, success, env steps, wall time, partial runs."""
     rows: dict[tuple[str, str], dict[str, Any]] = {}
     for r in result["records"]:
         row = rows.setdefault((r["task"], r["agent"]), {"task": r["task"], "agent": r["agent"],
@@ -114,15 +114,12 @@ def summary(result: dict[str, Any]) -> list[dict[str, Any]]:
         row["steps"].append(r["env_steps"])
         row["wall"].append(r["wall_s"])
         row["partial"] += int(bool(r.get("partial")))
-    tasks = [t for t, _ in TASKS]
-    names = [a.name for a in agents({}, {})]
-    return sorted(rows.values(), key=lambda row: (
-        tasks.index(row["task"]) if row["task"] in tasks else len(tasks),
-        names.index(row["agent"]) if row["agent"] in names else len(names)))  # fmt: skip
+    return list(rows.values())
 
 
 def markdown(result: dict[str, Any]) -> str:
-    """One row per (task, agent), from the JSON."""
+    """One row per (task, agent), then every run's curve, from the JSON (the study README's
+    table and curve list)."""
     lines = [
         "| task | agent | seeds | env steps | final eval return | success | target | wall s |",
         "|---|---|---|---|---|---|---|---|",
@@ -138,6 +135,13 @@ def markdown(result: dict[str, Any]) -> str:
             f"{common.mean_sd(row['returns'])} | {success} | "
             f"{'-' if target is None else f'>= {target}'} | {np.mean(row['wall']):.0f} |"
         )
+    lines += ["", "Curves (mean evaluation return, and success where defined, at env steps):"]
+    for r in result["records"]:
+        points = [f"{p['mean_return']:.2f}"
+                  + (f" ({p['success']:.2f})" if p.get("success") is not None else "")
+                  + f" at {p['env_steps']}" for p in r["curve"]]  # fmt: skip
+        tag = f"seed {r['seed']}" + (", stopped" if r.get("partial") else "")
+        lines.append(f"  - {r['agent']} on {r['task']} ({tag}): {', '.join(points)}.")
     return "\n".join(lines)
 
 
@@ -200,7 +204,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     common.add_run_arguments(parser, "default: the cpu preset's 256")
     # Runs of other budgets merge: each task gets the steps its curve needs (records keep theirs).
     free = ("env_steps", "eval_points")
-    return common.run_main("long_memory", parser, argv, mode_of, run, markdown, plot, free)
+    # Merged records in the plan's order (task, agent, seed), which every reader then keeps.
+    order = ([t for t, _ in TASKS], [a.name for a in agents({}, {})])
+    return common.run_main("long_memory", parser, argv, mode_of, run, markdown, plot, free, order)
 
 
 if __name__ == "__main__":

@@ -69,25 +69,51 @@ def test_long_memory_table_marks_stopped_runs_and_targets(long_memory: ModuleTyp
     assert "| RepeatPrevious-Medium | r2i | 1 (1 stopped early) | 16384 | 0.25 | - | >= 0.8 |" in (
         table
     )
-    ml = long_memory.finish(
-        {"task": "MemoryLength-200", "curve": [{"returns": [1.0, -1.0, 1.0, 1.0]}]}
-    )
+    assert "  - r2i on RepeatPrevious-Medium (seed 0, stopped): 0.25 at 16384." in table
+    ml = long_memory.finish({"task": "MemoryLength-200", "agent": "gru", "seed": 2, "curve": [
+        {"env_steps": 8, "mean_return": 0.5, "returns": [1.0, -1.0, 1.0, 1.0]}]})  # fmt: skip
     assert ml["success"] == 0.75
+    assert "  - gru on MemoryLength-200 (seed 2): 0.50 (0.75) at 8." in long_memory.markdown(
+        {"records": [{**ml, "final_return": 0.5, "env_steps": 8, "wall_s": 1.0}]}
+    )
 
 
-def test_long_memory_table_rows_follow_the_plan_order(long_memory: ModuleType) -> None:
-    """Merged runs arrive in any order; the table lists tasks, then agents, as the plan does."""
+def _part(task: str, agent: str, steps: int = 16384) -> dict[str, Any]:
+    """A one-record long_memory result, as ``run`` writes it."""
+    rec = {"task": task, "agent": agent, "seed": 0, "final_return": 1.0, "success": 1.0,
+           "env_steps": steps, "wall_s": 1.0, "budget_env_steps": steps,
+           "curve": [{"env_steps": steps, "mean_return": 1.0, "returns": [1.0]}]}  # fmt: skip
+    return {"benchmark": "long_memory", "mode": "full", "command": f"run {task}",
+            "code": {}, "wall_s": 1.0, "machine": {"cpu_model": "x", "cpu_count": 2},
+            "agents": [{"name": agent, "algo": "r2i", "kwargs": {}}],
+            "budget": {"env_steps": steps, "eval_every": 8192, "eval_points": [steps],
+                       "eval_episodes": 20, "seeds": [0], "tasks": [task]},
+            "records": [rec]}  # fmt: skip
 
-    def rec(task: str, agent: str) -> dict:
-        return {"task": task, "agent": agent, "final_return": 0.0, "success": None,
-                "env_steps": 8, "wall_s": 1.0, "seed": 0, "curve": []}  # fmt: skip
 
-    records = [rec("MemoryLength-100", "recurrent-ppo"), rec("MemoryLength-100", "r2i"),
-               rec("RepeatPrevious-Hard", "dreamerv3-gru"),
-               rec("RepeatPrevious-Medium", "r2i")]  # fmt: skip
-    rows = [(r["task"], r["agent"]) for r in long_memory.summary({"records": records})]
-    assert rows == [("RepeatPrevious-Medium", "r2i"), ("RepeatPrevious-Hard", "dreamerv3-gru"),
-                    ("MemoryLength-100", "r2i"), ("MemoryLength-100", "recurrent-ppo")]  # fmt: skip
+def test_long_memory_merge_writes_the_plan_order(
+    long_memory: ModuleType, tmp_path: pathlib.Path
+) -> None:
+    """Parts arrive in any order; ``--merge`` writes tasks, then agents, as the plan does, so
+    the table, the plot and the status rows can keep the file's order."""
+    parts = [_part("MemoryLength-100", "recurrent-ppo"), _part("MemoryLength-100", "r2i"),
+             _part("RepeatPrevious-Hard", "dreamerv3-gru"),
+             _part("RepeatPrevious-Medium", "r2i")]  # fmt: skip
+    files = []
+    for i, part in enumerate(parts):
+        files.append(tmp_path / f"{i}.json")
+        files[-1].write_text(json.dumps(part))
+    merged = long_memory.main(["--merge", *map(str, files), "--out", str(tmp_path / "m")])
+    plan = [
+        ("RepeatPrevious-Medium", "r2i"),
+        ("RepeatPrevious-Hard", "dreamerv3-gru"),
+        ("MemoryLength-100", "r2i"),
+        ("MemoryLength-100", "recurrent-ppo"),
+    ]
+    assert [(r["task"], r["agent"]) for r in merged["records"]] == plan
+    assert [(row["task"], row["agent"]) for row in long_memory.summary(merged)] == plan
+    assert merged["budget"]["tasks"] == list(dict.fromkeys(t for t, _ in plan))
+    assert [a["name"] for a in merged["agents"]] == ["r2i", "dreamerv3-gru", "recurrent-ppo"]
 
 
 def test_long_memory_tasks_are_registered(long_memory: ModuleType) -> None:
@@ -136,19 +162,7 @@ def test_long_memory_merges_runs_of_other_budgets(
     long_memory: ModuleType, tmp_path: pathlib.Path
 ) -> None:
     common = long_memory.common
-
-    def part(task: str, agent: str, steps: int) -> dict[str, Any]:
-        rec = {"task": task, "agent": agent, "seed": 0, "final_return": 1.0, "success": 1.0,
-               "env_steps": steps, "wall_s": 1.0, "budget_env_steps": steps,
-               "curve": [{"env_steps": steps, "mean_return": 1.0, "returns": [1.0]}]}  # fmt: skip
-        return {"benchmark": "long_memory", "mode": "full", "command": f"run {task}",
-                "code": {}, "wall_s": 1.0, "machine": {"cpu_model": "x", "cpu_count": 2},
-                "agents": [{"name": agent, "algo": "r2i", "kwargs": {}}],
-                "budget": {"env_steps": steps, "eval_every": 8192, "eval_points": [steps],
-                           "eval_episodes": 20, "seeds": [0], "tasks": [task]},
-                "records": [rec]}  # fmt: skip
-
-    parts = [part("MemoryLength-200", "r2i", 16384), part("RepeatPrevious-Medium", "r2i", 65536)]
+    parts = [_part("MemoryLength-200", "r2i", 16384), _part("RepeatPrevious-Medium", "r2i", 65536)]
     with pytest.raises(common.PlanError, match="env_steps"):
         common.merge_results("long_memory", parts, tmp_path, long_memory.plot)
     merged = common.merge_results(

@@ -101,12 +101,6 @@ def _memory_rows() -> list[list[str]]:
 SOLVED = 0.8
 
 
-def _memory_length(task: str) -> tuple[bool, int]:
-    """The other tasks first, in their order; then MemoryLength by L."""
-    family, _, length = task.rpartition("-")
-    return (family == "MemoryLength", int(length) if family == "MemoryLength" else 0)
-
-
 def _long_memory_rows() -> list[list[str]]:
     data = _load("long_memory/long_memory.json")
     records, hw, targets = data["records"], _hardware(data["machine"]), data["targets"]
@@ -114,7 +108,7 @@ def _long_memory_rows() -> list[list[str]]:
              "recurrent-ppo": "PPO"}  # fmt: skip
     rows = []
     tasks = list(dict.fromkeys(r["task"] for r in records))
-    for task in sorted(tasks, key=_memory_length):
+    for task in tasks:  # the plan's order, which long_memory.py --merge writes
         runs = [r for r in records if r["task"] == task]
         steps = "/".join(sorted({f"{r['env_steps']:,}" for r in runs}))
         cells = []
