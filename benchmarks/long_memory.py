@@ -141,8 +141,19 @@ def markdown(result: dict[str, Any]) -> str:
                   + (f" ({p['success']:.2f})" if p.get("success") is not None else "")
                   + f" at {p['env_steps']}" for p in r["curve"]]  # fmt: skip
         tag = f"seed {r['seed']}" + (", stopped" if r.get("partial") else "")
-        lines.append(f"  - {r['agent']} on {r['task']} ({tag}): {', '.join(points)}.")
+        slope = trend(r["curve"])
+        fit = "" if slope is None else f" Trend {slope:+.3f} per 32k env steps."
+        lines.append(f"  - {r['agent']} on {r['task']} ({tag}): {', '.join(points)}.{fit}")
     return "\n".join(lines)
+
+
+def trend(curve: list[dict[str, Any]]) -> float | None:
+    """A curve's least-squares slope, in mean return per 32,768 env steps (the issue's measured
+    trend), or None below three evaluations."""
+    if len(curve) < 3:
+        return None
+    x = np.array([p["env_steps"] for p in curve], dtype=float) / 32768
+    return float(np.polyfit(x, [p["mean_return"] for p in curve], 1)[0])
 
 
 def plot(result: dict[str, Any], path: pathlib.Path) -> None:

@@ -70,6 +70,11 @@ def test_long_memory_table_marks_stopped_runs_and_targets(long_memory: ModuleTyp
         table
     )
     assert "  - r2i on RepeatPrevious-Medium (seed 0, stopped): 0.25 at 16384." in table
+    rising = [{"env_steps": n * 8192, "mean_return": -0.5 + 0.01 * n} for n in (1, 2, 3, 4)]
+    assert long_memory.trend(rising) == pytest.approx(0.04)  # 0.01 per 8192 steps
+    table = long_memory.markdown({"records": [{**record, "curve": rising}]})
+    assert "-0.47 at 24576, -0.46 at 32768. Trend +0.040 per 32k env steps." in table
+    assert long_memory.trend(rising[:2]) is None
     ml = long_memory.finish({"task": "MemoryLength-200", "agent": "gru", "seed": 2, "curve": [
         {"env_steps": 8, "mean_return": 0.5, "returns": [1.0, -1.0, 1.0, 1.0]}]})  # fmt: skip
     assert ml["success"] == 0.75
