@@ -536,7 +536,8 @@ def merge_results(
     header then lists every value seen.
 
     An agent in several parts must have the same kwargs in each. Each part's run fields
-    (command, code, machine, wall time) go to ``merged_from``; the records, each (agent, task,
+    (command, code, machine, wall time) go to ``merged_from`` (a merged part's own
+    ``merged_from`` entries, flattened); the records, each (agent, task,
     seed) at most once, are ordered by task, agent and seed: tasks and agents in ``order``'s
     (the plan's task and agent names) first, in that order, then the others as first seen;
     so readers can keep the file's order. Writes
@@ -587,7 +588,12 @@ def merge_results(
         "command": " + ".join(part["command"] for part in parts),
         "merge_command": command,
         "machine": first["machine"],
-        "merged_from": [{k: part.get(k) for k in RUN_FIELDS} for part in parts],
+        # A part that is itself a merge brings its own runs, so no run's machine is lost.
+        "merged_from": [
+            run
+            for part in parts
+            for run in part.get("merged_from") or [{k: part.get(k) for k in RUN_FIELDS}]
+        ],
         "wall_s": sum(part["wall_s"] for part in parts),
         "budget": {
             **first["budget"],

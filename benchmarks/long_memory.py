@@ -181,7 +181,8 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     for ax in list(axes.flat)[len(tasks) :]:
         ax.axis("off")
     m = result["machine"]
-    fig.suptitle(f"long_memory.py ({result['mode']}): {m['cpu_model']} "
+    cpus = dict.fromkeys(r["machine"]["cpu_model"] for r in result.get("merged_from") or [result])
+    fig.suptitle(f"long_memory.py ({result['mode']}): {', '.join(cpus)} "
                  f"({m['cpu_count']} cores, shared)", fontsize=9)  # fmt: skip
     common.save_figure(fig, path)
 

@@ -119,6 +119,15 @@ def test_long_memory_merge_writes_the_plan_order(
     assert [(row["task"], row["agent"]) for row in long_memory.summary(merged)] == plan
     assert merged["budget"]["tasks"] == list(dict.fromkeys(t for t, _ in plan))
     assert [a["name"] for a in merged["agents"]] == ["r2i", "dreamerv3-gru", "recurrent-ppo"]
+    # Merging the merge with one more run keeps every run's machine (a nested merge flattens).
+    later = _part("MemoryLength-400", "r2i")
+    later["machine"] = {"cpu_model": "y", "cpu_count": 2}
+    files.append(tmp_path / "later.json")
+    files[-1].write_text(json.dumps(later))
+    again = long_memory.main(["--merge", str(tmp_path / "m" / "long_memory.json"),
+                              str(files[-1]), "--out", str(tmp_path / "m2")])  # fmt: skip
+    assert [m["machine"]["cpu_model"] for m in again["merged_from"]] == ["x"] * 4 + ["y"]
+    assert [m["command"] for m in again["merged_from"]][-1] == "run MemoryLength-400"
 
 
 def test_long_memory_tasks_are_registered(long_memory: ModuleType) -> None:
