@@ -536,11 +536,10 @@ def merge_results(
     header then lists every value seen.
 
     An agent in several parts must have the same kwargs in each. Each part's run fields
-    (command, code, machine, wall time) go to ``merged_from`` (a merged part's own
-    ``merged_from`` entries, flattened); the records, each (agent, task,
-    seed) at most once, are ordered by task, agent and seed: tasks and agents in ``order``'s
-    (the plan's task and agent names) first, in that order, then the others as first seen;
-    so readers can keep the file's order. Writes
+    (command, code, machine, wall time) go to ``merged_from``; a part that is itself a merge
+    brings its own entries. The records, each (agent, task, seed) at most once, are ordered by
+    task, agent and seed: the names in ``order`` (the plan's tasks, then its agents) first, in
+    that order, then the others as first seen, so readers can keep the file's order. Writes
     ``<out>/<name>.json`` and ``.png``. Raises :class:`PlanError` if the parts are not runs of
     one plan.
     """
@@ -588,7 +587,6 @@ def merge_results(
         "command": " + ".join(part["command"] for part in parts),
         "merge_command": command,
         "machine": first["machine"],
-        # A part that is itself a merge brings its own runs, so no run's machine is lost.
         "merged_from": [
             run
             for part in parts
