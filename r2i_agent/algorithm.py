@@ -59,6 +59,7 @@ from r2i_agent.file_format import from_tensor as from_tensor  # re-exported
 from r2i_agent.file_format import to_tensor as to_tensor  # re-exported
 from r2i_agent.file_format import tree_from_state_dict as tree_from_state_dict  # re-exported
 from r2i_agent.file_format import tree_state_dict as tree_state_dict  # re-exported
+from r2i_agent.interrupt import DeferredInterrupt, close_progress_bars
 from r2i_agent.loops import LoopMixin
 from r2i_agent.loops import train_log_key as train_log_key  # re-exported
 from r2i_agent.persistence import PARAM_GROUPS as PARAM_GROUPS  # re-exported
@@ -314,6 +315,10 @@ class R2I(ConstructionMixin, PersistenceMixin, LoopMixin, BaseAlgorithm):
             when ``total_timesteps`` is ``None``.
         :return: this model.
 
+        Ctrl-C stops it at the next env step or update boundary (within one train step) and
+        raises ``KeyboardInterrupt`` with the model whole: it can ``predict``, ``save`` and
+        ``learn`` on with ``reset_num_timesteps=False``. A second Ctrl-C stops at once.
+
         Unless ``verbose=0``, the call prints an estimate of its remaining wall time once its
         first train steps are timed (:class:`r2i_agent.budget.LearnClock`), and announces the
         train step's one-off compile. A paper preset on a CPU whose estimate exceeds an hour
@@ -349,7 +354,16 @@ class R2I(ConstructionMixin, PersistenceMixin, LoopMixin, BaseAlgorithm):
         overlap = resolve_overlap(self.overlap, self.env)
         callback.on_training_start(locals(), globals())
         loop = self._overlapped_loop if overlap else self._loop
-        loop(total_timesteps, callback, log_interval, progress_bar, clock)
+        with DeferredInterrupt() as self._interrupt:
+            learner.stop_requested = self._interrupt.stop_requested
+            try:
+                loop(total_timesteps, callback, log_interval, progress_bar, clock)
+            except BaseException:  # Ctrl-C at a boundary (the model is whole), or an error
+                close_progress_bars(callback)
+                raise
+            finally:
+                self._interrupt = DeferredInterrupt()  # train() outside learn: never stops
+                learner.stop_requested = self._interrupt.stop_requested
         callback.on_training_end()
         return self
 

@@ -24,6 +24,7 @@ import numpy as np
 from stable_baselines3.common.utils import safe_mean
 
 from r2i_agent import budget
+from r2i_agent.interrupt import DeferredInterrupt
 from r2i_agent.spaces import to_env_action
 
 # Measured on this project's 2-core CPU (benchmarks/speed.py records the compile times).
@@ -32,6 +33,9 @@ _COMPILE_HINT = "about 40 s for the cpu preset and 1-2 min for the paper presets
 
 class LoopMixin:
     """``learn``'s loops and the train phase, for :class:`r2i_agent.algorithm.R2I`."""
+
+    # Ctrl-C is held to the next env step or update boundary while ``learn`` runs.
+    _interrupt: DeferredInterrupt = DeferredInterrupt()
 
     def _loop(self, total: int, callback: Any, log_interval: int | None, bar: bool,
               clock: budget.LearnClock) -> None:  # fmt: skip
@@ -48,6 +52,7 @@ class LoopMixin:
                 if not self._after_step(output, learner.last_action, callback, log_interval):
                     continue_training = False
                     break
+                self._interrupt.check()
                 gradient_steps = learner.train_due()
                 if gradient_steps:
                     break
@@ -55,6 +60,7 @@ class LoopMixin:
             callback.on_rollout_end()
             if continue_training and gradient_steps:
                 self._timed_train(gradient_steps, clock, bar)
+                self._interrupt.check()
                 estimated = estimated or self._estimate(clock, total)
 
     def _overlapped_loop(self, total: int, callback: Any, log_interval: int | None, bar: bool,
@@ -84,6 +90,7 @@ class LoopMixin:
                     actor = pool.submit(learner.collect, total - self.num_timesteps, params)
                 try:
                     self._timed_train(gradient_steps, clock, bar, batches)
+                    self._interrupt.check()
                 except BaseException:  # e.g. Ctrl-C: no env step is left in flight, and the
                     if actor is not None:  # rollout collected meanwhile is counted
                         self.num_timesteps += self.n_envs * len(actor.result())

@@ -82,6 +82,8 @@ class Learner:
         self.recent_skips: collections.deque[tuple[int, int]] = collections.deque()
         self.skip_warned = False
         self.first_skip_warned = False
+        # Asked between train steps; the face sets it to its Ctrl-C state while it learns.
+        self.stop_requested: Callable[[], bool] = lambda: False
 
     # ------------------------------------------------------------------ env side
     def reset(self, obs: Any = None) -> None:
@@ -233,10 +235,15 @@ class Learner:
     ) -> dict[str, float]:
         """Run ``steps`` jitted train steps on fresh replay batches, or on ``batches`` drawn
         before (:meth:`draw_batches`); warn (:meth:`_watch_skips`) when many of the recent
-        ones were skipped as non-finite."""
+        ones were skipped as non-finite. :attr:`stop_requested`, asked before each step, ends
+        the phase early when it returns True (``learn``'s Ctrl-C, :mod:`r2i_agent.interrupt`).
+        """
         metrics = None
         skipped_before = np.asarray(self.state.skipped)  # (read now: train_step donates state)
         for i in range(steps):
+            if self.stop_requested():
+                steps = i
+                break
             batch, key = batches[i] if batches is not None else self.draw_batches(1)[0]
             self.state, metrics = self.agent.train_step(self.state, batch, key)
             self.train_steps += 1
