@@ -29,6 +29,11 @@ MEASURED: dict[tuple[str, str], tuple[int, str]] = {
         16_384,
         "success by 6144 env steps in a 16,384-step run (benchmarks/results/memory)",
     ),
+    ("cpu", "r2i/RepeatPrevious-Medium-v0"): (
+        32_768,
+        "mean return 1.00 from 12,288 env steps on, to 32,768, seed 0, with the S3M sized for "
+        "its memory (benchmarks/results/long_memory/README.md, sized runs)",
+    ),
     ("cpu", "r2i/RepeatPrevious-Easy-v0"): (
         30_000,
         "mean return >= 0.9 after 30k env steps (tests/test_algorithm.py::"
@@ -105,6 +110,21 @@ def episode_steps(venv: Any) -> int | None:
         if lengths:
             return max(lengths)
     return None
+
+
+def memory_steps(venv: Any) -> int | None:
+    """The most past observations ``venv``'s envs need at once (their ``memory_steps``: k for
+    RepeatPrevious, the deck for Autoencode, the context bits for MemoryLength), or ``None``
+    when they do not say."""
+    try:
+        # has_attr first: a SubprocVecEnv's worker dies on a get_attr it cannot answer.
+        if not venv.has_attr("memory_steps"):
+            return None
+        values = venv.get_attr("memory_steps")
+    except (AttributeError, NotImplementedError, TypeError):
+        return None
+    steps = [int(v) for v in values if isinstance(v, int) and not isinstance(v, bool) and v > 0]
+    return max(steps) if steps else None
 
 
 def format_duration(seconds: float) -> str:

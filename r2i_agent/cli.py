@@ -56,7 +56,8 @@ def build_parser() -> argparse.ArgumentParser:
     train.add_argument(
         "--preset",
         default=None,
-        help="small-memory, popgym, small, medium-memory or cpu (default: chosen by env kind)",
+        help="small-memory, popgym, bsuite, small, medium-memory or cpu (default: cpu when JAX "
+        "sees no GPU or TPU, else the paper's preset for the env's kind)",
     )
     train.add_argument("--seed", type=int, default=0, help="random seed (default 0)")
     train.add_argument("--n-envs", type=int, default=1, help="envs run side by side (default 1)")

@@ -10,6 +10,7 @@ from __future__ import annotations
 import dataclasses
 import numbers
 import typing
+from collections.abc import Collection
 from dataclasses import dataclass, field
 from typing import Any, Literal
 
@@ -133,6 +134,9 @@ class R2IConfig:
     # smallest power of two >= window_episodes * E (and >= batch_length), with batch_size
     # shrunk to keep batch_size * batch_length, so every replayed window holds a whole episode.
     window_episodes: int = 0
+    # True: the face sizes the S3M from the env's memory demand (``fit_memory``,
+    # :data:`MEMORY_SIZES`), for the past observations the task needs at once.
+    fit_memory: bool = False
     preset: str = "small-memory"
 
     def __post_init__(self) -> None:
@@ -214,6 +218,35 @@ class R2IConfig:
     def prefill(self) -> int:
         """Env steps collected with a random policy before training starts."""
         return self.learning_starts or self.batch_size * self.batch_length
+
+    def fit_memory_steps(
+        self, memory_steps: int | None, keep: Collection[str] = ()
+    ) -> tuple[R2IConfig, str | None]:
+        """The S3M sized for a task that needs ``memory_steps`` past observations at once
+        (``fit_memory``; RepeatPrevious-k needs k), from :data:`MEMORY_SIZES`; and what it
+        chose, in words (``None`` when nothing changed). Fields named in ``keep`` (the
+        user's own overrides) are left as they are; a GRU is never resized.
+        """
+        if not self.fit_memory or not memory_steps or memory_steps <= 0:
+            return self, None
+        if self.world_model.sequence_model != "s3m":
+            return self, None
+        most, sizes = next(
+            ((most, sizes) for most, sizes in MEMORY_SIZES if memory_steps <= most),
+            MEMORY_SIZES[-1],
+        )
+        changes = {name: value for name, value in sizes.items() if name not in keep}
+        if not changes:
+            return self, None
+        fitted = self.override(**changes)
+        wm = fitted.world_model
+        beyond = "" if memory_steps <= most else f", the largest measured (for {most})"
+        note = (
+            f"its S3M sized for {memory_steps} past observations held at once: "
+            f"{wm.ssm.n_layers} layers x P {wm.ssm.state_size} x H {wm.units}{beyond}, "
+            f"train_ratio {fitted.train_ratio:g}"
+        )
+        return fitted, note
 
     def fit_window(self, episode_steps: int | None) -> R2IConfig:
         """Replay windows that hold a whole episode of an env whose episodes last at most
@@ -519,8 +552,22 @@ def _cpu() -> R2IConfig:
         buffer_size=200_000,
         learning_starts=1024,
         window_episodes=2,
+        fit_memory=True,
         preset="cpu",
     )
+
+
+# The S3M that holds k past observations at once, as (largest k, overrides of the cpu
+# preset), measured with the world model alone on RepeatPrevious-k (held-out balanced reward
+# accuracy >= 0.95; benchmarks/results/memory_capacity/README.md). Beyond the last row its
+# sizes are used, untested. The larger S3M trains at the paper's POPGym train_ratio of 64:
+# at the cpu preset's 256 the world model learns its small replay by heart instead
+# (benchmarks/results/cap_diagnosis/README.md), and this is the agent measured in
+# benchmarks/results/long_memory/README.md ("sized runs").
+MEMORY_SIZES: tuple[tuple[int, dict[str, float]], ...] = (
+    (16, {}),
+    (64, {"n_layers": 3, "state_size": 256, "units": 256, "deter": 256, "train_ratio": 64.0}),
+)
 
 
 PRESETS = {

@@ -12,8 +12,11 @@ JAX device and keep one :class:`~r2i_agent.agent.Agent` per config and spaces.
 
 from __future__ import annotations
 
+import contextlib
+import contextvars
 import os
 import warnings
+from collections.abc import Iterator
 from typing import Any
 
 import gymnasium as gym
@@ -236,6 +239,25 @@ def _make_env_fn(env_id: str) -> Any:
         return gym.make(env_id, **kwargs)
 
     return make
+
+
+_LOADING: contextvars.ContextVar[bool] = contextvars.ContextVar("r2i_loading", default=False)
+
+
+@contextlib.contextmanager
+def loading() -> Iterator[None]:
+    """``R2I.load`` builds the model from the file's config: inside this, the construction
+    announces no default preset or memory sizing (the built config is replaced anyway)."""
+    token = _LOADING.set(True)
+    try:
+        yield
+    finally:
+        _LOADING.reset(token)
+
+
+def has_accelerator() -> bool:
+    """Whether JAX sees a GPU or TPU (its default backend is not the CPU)."""
+    return jax.default_backend() != "cpu"
 
 
 def cpu_preset_note(preset: str, device: jax.Device) -> bool:
@@ -485,6 +507,7 @@ class ConstructionMixin:
                 f"({', '.join(_OWN_KWARGS)}) and any config field: "
                 f"{', '.join(sorted(field_names() - {'preset'}))}."
             )
+        cpu_default = None
         if preset is None:
             if venv is None:
                 preset = "small-memory"
@@ -492,12 +515,26 @@ class ConstructionMixin:
                 preset = default_preset(
                     venv.observation_space, venv.action_space, _declared_suite(venv)
                 )
+                if not has_accelerator():  # the paper presets stay one argument away
+                    preset, cpu_default = "cpu", preset
         elif preset not in PRESETS:
             raise ValueError(f"Unknown preset {preset!r}. Available presets: {', '.join(PRESETS)}.")
         config = get_preset(preset).override(**overrides)
+        sized = None
+        if venv is not None:
+            # The cpu preset sizes its S3M for the env's memory demand (fit_memory).
+            config, sized = config.fit_memory_steps(budget.memory_steps(venv), keep=overrides)
         if venv is not None and "batch_length" not in overrides:
             # Presets with window_episodes (the cpu preset) replay whole episodes.
             config = config.fit_window(budget.episode_steps(venv))
+        if _LOADING.get():
+            return config
+        if cpu_default is not None:  # one line: the preset, its sizes, the paper's preset
+            sizes = "" if sized is None else f", {sized}"
+            print(f'R2I: no GPU or TPU found: preset "cpu"{sizes} (preset="{cpu_default}" '
+                  "gives the paper's GPU sizes).")  # fmt: skip
+        elif sized is not None:
+            print(f'R2I: preset "{preset}", {sized}.')
         return config
 
     @staticmethod

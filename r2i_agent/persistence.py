@@ -67,6 +67,7 @@ from r2i_agent import file_format, safe_pickle
 from r2i_agent.atomic import atomic_write
 from r2i_agent.checks import check_finite_tree
 from r2i_agent.config import R2IConfig, field_names
+from r2i_agent.construction import loading
 from r2i_agent.file_format import tree_from_state_dict, tree_state_dict
 from r2i_agent.replay import SequenceReplay
 
@@ -255,6 +256,7 @@ class PersistenceMixin:
             "_deterministic_key",
             "_carry_template",
             "_state_keys",
+            "_interrupt",
             *file_format.JSON_KEYS,  # written as plain JSON in file_format.JSON_ENTRY instead
         ]
 
@@ -485,10 +487,11 @@ class PersistenceMixin:
         elif "env" in data:
             env = data["env"]
         policy = data.pop("policy_class", "auto")  # an alias (format 2) or the class
-        model = cls(
-            policy=policy, env=env, device=device, devices=devices, replay_dir=replay_dir,
-            _init_setup_model=False,
-        )  # fmt: skip
+        with loading():  # the file's config replaces the one built here: announce nothing
+            model = cls(
+                policy=policy, env=env, device=device, devices=devices, replay_dir=replay_dir,
+                _init_setup_model=False,
+            )  # fmt: skip
         model.__dict__.update(data)
         config_fields = field_names()
         config_updates = {k: v for k, v in kwargs.items() if k in config_fields}

@@ -27,3 +27,14 @@ def smoke_kwargs() -> dict:
     return dict(
         preset="cpu", batch_size=2, batch_length=16, learning_starts=64, train_ratio=32, seed=0
     )
+
+
+@pytest.fixture(autouse=True)
+def _paper_preset_by_default(request: pytest.FixtureRequest, monkeypatch: pytest.MonkeyPatch):
+    """Without a ``preset``, R2I picks the cpu preset when JAX has no GPU or TPU (issue 30).
+    Most tests predate that rule and build what a GPU machine builds (the paper preset for the
+    env); tests marked ``cpu_default`` see this machine as it is."""
+    if "cpu_default" not in request.keywords:
+        from r2i_agent import construction
+
+        monkeypatch.setattr(construction, "has_accelerator", lambda: True)

@@ -54,9 +54,11 @@ try:
 except ImportError:  # the SuperSuit test is skipped then
     ParallelEnv = object
 
+# fit_memory=False: the cpu preset's S3M as it is, not sized for RepeatPrevious-Hard's 64 steps.
 TINY: dict[str, Any] = dict(
-    preset="cpu", batch_size=2, batch_length=8, learning_starts=32, train_ratio=16
-)
+    preset="cpu", batch_size=2, batch_length=8, learning_starts=32, train_ratio=16,
+    fit_memory=False,
+)  # fmt: skip
 ENV_ID = "r2i/RepeatPrevious-Hard-v0"  # Discrete(4) observations and actions, 155-step episodes
 EASY_ID = "r2i/RepeatPrevious-Easy-v0"  # the same spaces, 51-step episodes
 

@@ -195,3 +195,70 @@ def test_paper_preset_on_cpu_warns_with_its_time() -> None:
         warnings.simplefilter("error")
         clock.report(16, model.preset, True, 0)  # 30 s left: no warning
     assert np.isfinite(clock.remaining_s(16))
+
+
+def test_fit_memory_steps_picks_the_measured_sizes() -> None:
+    from r2i_agent.config import MEMORY_SIZES
+
+    cpu = get_preset("cpu")
+    for steps in (None, 0, 1, 4, 16):
+        assert cpu.fit_memory_steps(steps) == (cpu, None)
+    large = MEMORY_SIZES[-1][1]
+    for steps in (17, 32, 52, 64):
+        fitted, note = cpu.fit_memory_steps(steps)
+        ssm = fitted.world_model.ssm
+        assert (ssm.n_layers, ssm.state_size, fitted.world_model.units) == (
+            large["n_layers"], large["state_size"], large["units"])  # fmt: skip
+        assert note is not None and f"{steps} past observations" in note
+        assert "largest measured" not in note
+    fitted, note = cpu.fit_memory_steps(400)
+    assert fitted.world_model.ssm.state_size == large["state_size"]
+    assert note is not None and "the largest measured (for 64)" in note
+    # The user's own sizes stay; a GRU and a preset without fit_memory are never resized.
+    mine, _ = cpu.fit_memory_steps(64, keep={"state_size"})
+    assert mine.world_model.ssm.state_size == 64 and mine.world_model.units == large["units"]
+    gru = cpu.override(sequence_model="gru")
+    assert gru.fit_memory_steps(64) == (gru, None)
+    assert get_preset("popgym").fit_memory_steps(64) == (get_preset("popgym"), None)
+    assert cpu.override(fit_memory=False).fit_memory_steps(64)[1] is None
+
+
+@pytest.mark.cpu_default
+def test_no_preset_on_a_cpu_picks_the_cpu_preset_and_says_so_in_one_line(
+    capsys: pytest.CaptureFixture,
+) -> None:
+    import jax
+
+    assert jax.default_backend() == "cpu"
+    model = R2I("RepeatPrevious-Hard", _init_setup_model=False)
+    lines = capsys.readouterr().out.strip().splitlines()
+    assert len(lines) == 1, lines
+    assert 'preset "cpu"' in lines[0] and 'preset="small-memory"' in lines[0]
+    assert "64 past observations held at once" in lines[0]
+    assert model.preset == "cpu"
+    assert model._config_data["world_model"]["ssm"]["state_size"] == 256
+    # The paper presets stay one argument away, and say nothing.
+    paper = R2I("RepeatPrevious-Hard", preset="small-memory", _init_setup_model=False)
+    assert paper.preset == "small-memory" and capsys.readouterr().out == ""
+    # No memory demand to size for: the preset alone.
+    R2I("MemoryLength-10", _init_setup_model=False)
+    assert capsys.readouterr().out.strip().splitlines() == [
+        'R2I: no GPU or TPU found: preset "cpu" (preset="bsuite" gives the paper\'s GPU sizes).'
+    ]
+
+
+def test_a_gpu_machine_keeps_the_paper_default() -> None:
+    # (the suite's autouse fixture makes has_accelerator() True here)
+    assert R2I("RepeatPrevious-Hard", _init_setup_model=False).preset == "small-memory"
+
+
+@pytest.mark.cpu_default
+def test_load_announces_no_default(tmp_path, capsys: pytest.CaptureFixture) -> None:
+    small = dict(units=16, deter=16, state_size=8, n_layers=1, stoch=4, classes=4,
+                 encoder_units=16, decoder_units=16, head_units=16, actor_units=16)  # fmt: skip
+    model = R2I("RepeatPrevious-Hard", seed=0, **small)
+    assert 'preset "cpu"' in capsys.readouterr().out  # built here: announced once
+    model.save(tmp_path / "m.zip")
+    loaded = R2I.load(tmp_path / "m.zip")
+    assert capsys.readouterr().out == ""  # the file's own config: nothing to announce
+    assert loaded.config == model.config

@@ -68,6 +68,7 @@ class MemoryChain(BsuiteChainEnv):
         self.memory_length = _check_positive_int("memory_length", memory_length)
         self.num_bits = _check_positive_int("num_bits", num_bits)
         self.max_episode_steps = self.memory_length + 1  # every episode: L + 1 steps
+        self.memory_steps = self.num_bits  # past observations needed at once: the context
         self.observation_space = spaces.Box(-np.inf, np.inf, (self.num_bits + 2,), np.float32)
         self.action_space = spaces.Discrete(2)
         self._t = 0

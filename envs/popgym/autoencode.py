@@ -38,6 +38,11 @@ class Autoencode(CardEnv[np.ndarray]):
         self._to_recall = 0  # cards still to play back; the next one is dealt[_to_recall - 1]
 
     @property
+    def memory_steps(self) -> int:
+        """Past observations needed at once: the whole deck, held until it is played back."""
+        return self.deck.num_cards
+
+    @property
     def max_episode_steps(self) -> int:
         """Every episode: ``2N - 1`` steps (N - 1 watched, N played back)."""
         return 2 * self.deck.num_cards - 1

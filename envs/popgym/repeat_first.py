@@ -22,6 +22,7 @@ class RepeatFirst(CardEnv[int]):
         self.observation_space = spaces.Discrete(FEATURE_SIZES["suits"])
         self.action_space = spaces.Discrete(FEATURE_SIZES["suits"])
         self._reward_scale = 1.0 / (self.deck.num_cards - 1)
+        self.memory_steps = 1  # past observations needed at once: the first suit
         self._first_suit = 0
         self._current_suit = 0
 

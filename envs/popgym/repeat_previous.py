@@ -25,6 +25,7 @@ class RepeatPrevious(CardEnv[int]):
         if not 1 <= k < self.deck.num_cards:
             raise ValueError(f"k must lie in [1, {self.deck.num_cards - 1}], got {k}.")
         self.k = int(k)
+        self.memory_steps = self.k  # past observations needed at once: the last k suits
         self.observation_space = spaces.Discrete(FEATURE_SIZES["suits"])
         self.action_space = spaces.Discrete(FEATURE_SIZES["suits"])
         self._reward_scale = 1.0 / (self.deck.num_cards - self.k)
