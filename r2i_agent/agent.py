@@ -396,6 +396,7 @@ class Agent:
             "actor/return_mean": returns.mean(),
             "actor/return_scale": scale,
             "actor/advantage_mean": advantage.mean(),
+            "actor/advantage_std": advantage.std(),
             "actor/imag_reward_mean": reward[1:].mean(),
             "actor/imag_cont_mean": cont[1:].mean(),
             "critic/value_mean": value.mean(),
