@@ -1,0 +1,654 @@
+"""How many things can the world model hold at once, at what cost? S3M against GRU (issue 30, 1).
+
+The world model alone (no actor), trained with the cpu preset's loss on transitions of the
+real bundled envs:
+
+* ``repeat<K>``: POPGym's RepeatPrevious with k = K (name the suit dealt k - 1 steps ago, so
+  the reward at step t pays a_{t-1} against o_{t-k}); ``num_decks`` is the smallest that deals
+  at least 3k cards, so every episode holds many recalls (1 deck for k <= 16, 2 for 32, 4 for
+  64);
+* ``autoencode``: POPGym's Autoencode-Easy (watch 52 suits, name them back in reverse: up to
+  52 held at once, recalled after 0 to 102 steps).
+
+The behaviour policy is an oracle with a coin: at every step that pays, it names the right
+suit with probability 1/2 and a uniform wrong one otherwise (uniform where nothing is paid),
+so both reward signs are equally common and the reward depends on the memory and the action.
+Train data: 8 envs x ``--train-steps`` (default 32768: 262,144 steps, so 3000 updates of 1024
+replayed steps see each about 12 times; with 4096, about 94 times, and the world model learns
+the train windows' rewards by heart rather than the recall: ``train_reward_accuracy``);
+held-out data: 8 freshly seeded envs x ``--heldout-steps``; batches of 4 x 256 steps, the
+1024 replayed steps of the cpu preset's agent on RepeatPrevious-Medium.
+
+Scores after each count in ``--updates``:
+
+* ``reward_accuracy``: balanced accuracy of the predicted reward's sign on held-out rewarded
+  steps whose answer was shown inside the window (``memory_scores.balanced_accuracy``; 0.5
+  is chance);
+* ``probe_accuracy``: held-out linear-probe accuracy of the answer paid at step t (o_{t-k} on
+  RepeatPrevious) from each part of the posterior state s_t (z, h, and x per SSM layer),
+  fitted on train windows (``memory_scores.ridge_probe``; 0.25 is chance);
+* ``train_reward_accuracy``: the balanced accuracy on train windows (memorising shows as a
+  train score far above the held-out one);
+* ``s_per_update`` (one core: run it under ``taskset -c N``) and ``flops_per_update`` (XLA's
+  cost analysis of the compiled update).
+
+    python benchmarks/memory_capacity.py [--tiny] [--configs C1,C2] [--tasks T1,T2]
+        [--updates 1000,3000] [--seeds 0,1,2] [--train-steps N] [--out DIR] [--key NAME]
+    python benchmarks/memory_capacity.py --merge A.json B.json ... --out DIR
+
+writes ``<out>/<key>.json`` after every score (default key ``memory_capacity``), and with
+``--merge`` the joined records, ``memory_capacity.png`` and the README verdict block.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import pathlib
+import sys
+import time
+from typing import Any
+
+os.environ.setdefault("JAX_PLATFORMS", "cpu")
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+
+import common  # noqa: E402
+import gymnasium as gym  # noqa: E402
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import memory_scores  # noqa: E402
+import numpy as np  # noqa: E402
+
+from r2i_agent import world_model as wm_lib  # noqa: E402
+from r2i_agent.agent import Agent, guarded_update  # noqa: E402
+from r2i_agent.config import MEMORY_SIZES, R2IConfig, get_preset  # noqa: E402
+from r2i_agent.replay import SequenceReplay  # noqa: E402
+from r2i_agent.world_model import WorldModel, features, observe_batch  # noqa: E402
+
+N_ENVS = 8
+
+# Named world models: overrides of the cpu preset. ``sizes`` in the records are read back
+# from the resolved config, so a name is only a label.
+CONFIGS: dict[str, dict[str, Any]] = {
+    "s3m-cpu": {},
+    "s3m-cpu-dt1": {"dt_min": 0.01, "dt_max": 1.0},
+    "s3m-l2-p128-h128": {"state_size": 128},
+    "s3m-l2-p256-h128": {"state_size": 256},
+    "s3m-l2-p128-h256": {"state_size": 128, "units": 256, "deter": 256},
+    "s3m-l2-p256-h256": {"state_size": 256, "units": 256, "deter": 256},
+    "s3m-l3-p256-h256": {"n_layers": 3, "state_size": 256, "units": 256, "deter": 256},
+    "s3m-l3-p512-h512": {"n_layers": 3, "state_size": 512, "units": 512, "deter": 512},
+    "gru-128": {"sequence_model": "gru"},
+    "gru-256": {"sequence_model": "gru", "units": 256, "deter": 256},
+    "gru-512": {"sequence_model": "gru", "units": 512, "deter": 512},
+    "gru-1024": {"sequence_model": "gru", "units": 1024, "deter": 1024},
+}
+TASKS = ["repeat4", "repeat8", "repeat16", "repeat32", "repeat64", "autoencode"]
+TARGET = 0.95  # balanced reward accuracy that counts as holding k (the issue's threshold)
+
+
+# ---------------------------------------------------------------- data
+
+
+def make_env(task: str) -> gym.Env:
+    """The bundled env behind a task name (``repeat<K>`` or ``autoencode``)."""
+    if task == "autoencode":
+        return gym.make("r2i/Autoencode-Easy-v0").unwrapped
+    k = int(task.removeprefix("repeat"))
+    num_decks = max(1, -(-3 * k // 52))
+    return gym.make("r2i/RepeatPrevious-Easy-v0", k=k, num_decks=num_decks).unwrapped
+
+
+def task_k(task: str) -> int:
+    """Things held at once: k for RepeatPrevious, the deck's 52 for Autoencode-Easy."""
+    return 52 if task == "autoencode" else int(task.removeprefix("repeat"))
+
+
+def oracle(env: gym.Env) -> tuple[int, int]:
+    """(the suit the next action must name, the obs index that showed it), or (-1, -1) where
+    the next action is not paid. Read from the env's deck, as its own ``_advance`` does."""
+    deck = env.deck
+    dealt = deck.dealt
+    if hasattr(env, "k"):  # RepeatPrevious
+        if len(dealt) < env.k:
+            return -1, -1
+        source = len(dealt) - env.k
+    else:  # Autoencode: playing back once the whole deck is dealt
+        if len(deck) > 0 or env._to_recall == 0:
+            return -1, -1
+        source = env._to_recall - 1
+    return int(deck.suits[dealt[source]]), source
+
+
+def collect(task: str, steps_per_env: int, seed: int) -> SequenceReplay:
+    """``N_ENVS`` streams of the coin-flip oracle's transitions, recorded as the agent's
+    replay records them (step t: o_t, r_t, a_t; an episode's last record holds its final
+    observation), plus ``answer`` (the suit a_t must name, -1 if unpaid) and ``answer_lag``
+    (steps from the obs that showed it to t)."""
+    rng = np.random.default_rng(seed)
+    replay = SequenceReplay((steps_per_env + 512) * N_ENVS, N_ENVS, seed=seed)
+    for i in range(N_ENVS):
+        env = make_env(task)
+        obs, _ = env.reset(seed=seed * 1000 + i)
+        reward, first, t = 0.0, True, 0
+        for _ in range(steps_per_env):
+            answer, source = oracle(env)
+            if answer < 0:
+                action = int(rng.integers(4))
+            elif rng.random() < 0.5:
+                action = answer
+            else:
+                action = int((answer + rng.integers(1, 4)) % 4)
+            replay.add_env(i, record(obs, action, reward, first, False, False, answer, t - source))
+            obs, reward, terminated, truncated, _ = env.step(action)
+            first, t = False, t + 1
+            if terminated or truncated:
+                replay.add_env(i, record(obs, 0, reward, False, True, terminated, -1, 0))
+                obs, _ = env.reset()
+                reward, first, t = 0.0, True, 0
+    return replay
+
+
+def record(obs, action, reward, first, last, terminal, answer, lag) -> dict[str, np.ndarray]:
+    return {
+        "obs": np.asarray(obs, np.int64),
+        "action": np.int64(action),
+        "reward": np.float32(reward),
+        "is_first": np.bool_(first),
+        "is_last": np.bool_(last),
+        "is_terminal": np.bool_(terminal),
+        "answer": np.int64(answer),
+        "answer_lag": np.int64(lag if answer >= 0 else -1),
+    }
+
+
+def paid_answer(batch: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
+    """(the answer paid at step t, whether it counts): the reward r_t pays a_{t-1} against
+    ``answer[t-1]``; it counts where that answer was shown inside the window and episode."""
+    answer, lag, first = batch["answer"], batch["answer_lag"], batch["is_first"]
+    paid = np.full(answer.shape, -1)
+    paid[:, 1:] = np.where(first[:, 1:], -1, answer[:, :-1])
+    shown = np.full(answer.shape, -1)
+    shown[:, 1:] = np.arange(answer.shape[1] - 1)[None] - lag[:, :-1]
+    episode = np.cumsum(first, 1)
+    idx = np.clip(shown, 0, None)
+    same = np.take_along_axis(episode, idx, 1) == episode
+    return paid, (paid >= 0) & (shown >= 0) & same
+
+
+# ---------------------------------------------------------------- model
+
+
+def build(
+    config_name: str, batch: tuple[int, int], seed: int, env: gym.Env
+) -> tuple[Agent, Any, dict]:
+    """The world model of ``CONFIGS[config_name]`` on (batch_size, window) batches, its fresh
+    parameters and optimiser state, and its sizes as the records keep them."""
+    config: R2IConfig = get_preset("cpu").override(
+        **CONFIGS[config_name], batch_size=batch[0], batch_length=batch[1]
+    )
+    agent = Agent(config, env.observation_space, env.action_space)
+    state = agent.init(jax.random.key(seed))
+    wm = config.world_model
+    sizes = {"units": wm.units, "deter": wm.deter}
+    if wm.sequence_model == "s3m":
+        ssm = wm.ssm
+        sizes.update(layers=ssm.n_layers, P=ssm.state_size, dt_min=ssm.dt_min, dt_max=ssm.dt_max)
+    sizes["params"] = int(sum(x.size for x in jax.tree.leaves(state.wm_params)))
+    return agent, state, sizes
+
+
+def make_update(agent: Agent):
+    """One jitted world-model update: Eq. 4's loss on a batch, the guarded Adam step."""
+    wm_cfg = agent.config.world_model
+
+    def update(params, opt, rms, batch, key):
+        rms = wm_lib.update_reward_rms(wm_cfg, rms, batch["reward"], rms == 0)
+        scale = wm_lib.reward_scale(wm_cfg, rms)
+
+        def loss(p):
+            value, (metrics, _) = wm_lib.world_model_loss(p, agent.wm, batch, key, scale)
+            return value, metrics
+
+        (value, metrics), grads = jax.value_and_grad(loss, has_aux=True)(params)
+        params, opt, _ = guarded_update(agent.wm_tx, grads, opt, params, value)
+        return params, opt, rms, metrics
+
+    return jax.jit(update)
+
+
+def make_readout(agent: Agent):
+    """Posterior states and predicted rewards of a batch (jitted)."""
+    wm_cfg = agent.config.world_model
+
+    def readout(params, rms, batch):
+        post, _ = observe_batch(agent.wm, params, batch, jax.random.key(0))
+        logits, _ = agent.wm.apply(
+            params, features(post, wm_cfg.head_features), method=WorldModel.heads
+        )
+        scale = wm_lib.reward_scale(wm_cfg, rms)
+        return post, wm_lib.reward_mean(wm_cfg, logits, scale)
+
+    return jax.jit(readout)
+
+
+def flops(compiled_fn, *args) -> float | None:
+    """XLA's FLOP count of one call, from the compiled HLO's cost analysis."""
+    cost = compiled_fn.lower(*args).compile().cost_analysis()
+    if isinstance(cost, list | tuple):
+        cost = cost[0] if cost else {}
+    value = (cost or {}).get("flops")
+    return float(value) if value is not None else None
+
+
+def model_batch(batch: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """The replay batch without the oracle's keys (the model never sees them)."""
+    return {k: v for k, v in batch.items() if not k.startswith("answer")}
+
+
+def score(readout, params, rms, probe_train: list[dict], heldout: list[dict]) -> dict[str, Any]:
+    """Balanced reward accuracy on ``heldout`` and probe accuracies fitted on ``probe_train``."""
+    gathered = []
+    for batches in (probe_train, heldout):
+        parts, targets, predicted, rewards, masks = [], [], [], [], []
+        for batch in batches:
+            post, pred = jax.device_get(readout(params, rms, model_batch(batch)))
+            paid, valid = paid_answer(batch)
+            state = memory_scores.state_parts(post)
+            parts.append({n: p[valid] for n, p in state.items()})
+            targets.append(paid[valid])
+            predicted.append(pred[valid])
+            rewards.append(batch["reward"][valid])
+            masks.append(valid)
+        join = {n: np.concatenate([p[n] for p in parts]) for n in parts[0]}
+        gathered.append((join, np.concatenate(targets), np.concatenate(predicted),
+                         np.concatenate(rewards)))  # fmt: skip
+    (train_parts, train_y, train_pred, train_reward), (test_parts, test_y, predicted, reward) = (
+        gathered
+    )
+    return {
+        "reward_accuracy": memory_scores.balanced_accuracy(
+            predicted, reward, np.ones_like(reward, bool)
+        ),
+        # The same on windows of the train data: far above the held-out score is memorising.
+        "train_reward_accuracy": memory_scores.balanced_accuracy(
+            train_pred, train_reward, np.ones_like(train_reward, bool)
+        ),
+        "probe_accuracy": memory_scores.probe_parts(train_parts, train_y, test_parts, test_y, 4),
+        "scored_steps": int(len(reward)),
+    }
+
+
+def run(
+    config_name: str,
+    task: str,
+    updates: list[int],
+    seed: int,
+    plan: dict[str, Any],
+    emit,
+) -> None:
+    """Train one world model on one task; ``emit(record)`` at every count in ``updates``."""
+    env = make_env(task)
+    window = plan["window"]
+    agent, state, sizes = build(config_name, (plan["batch_size"], window), seed, env)
+    cfg = agent.config
+    train = collect(task, plan["train_steps"], seed=1 + seed)
+    heldout = collect(task, plan["heldout_steps"], seed=10_000 + seed)
+    probe_train = [train.sample(cfg.batch_size, window) for _ in range(plan["probe_batches"])]
+    held = [heldout.sample(cfg.batch_size, window) for _ in range(plan["heldout_batches"])]
+    update, readout = make_update(agent), make_readout(agent)
+    params, opt = state.wm_params, state.wm_opt
+    rms = jnp.zeros((), jnp.float32)
+    first = model_batch(train.sample(cfg.batch_size, window))
+    flop_count = flops(update, params, opt, rms, first, jax.random.key(0))
+    done, train_s, curve = 0, 0.0, []
+    for target in sorted(updates):
+        # Time only the updates (the compile is the first call's: it is timed apart).
+        for step in range(done, target):
+            batch = model_batch(train.sample(cfg.batch_size, window))
+            start = time.perf_counter()
+            params, opt, rms, metrics = update(params, opt, rms, batch, jax.random.key(step))
+            jax.block_until_ready(params)
+            elapsed = time.perf_counter() - start
+            if step > 0:
+                train_s += elapsed
+        done = target
+        scores = score(readout, params, rms, probe_train, held)
+        curve.append({"updates": target, "reward_accuracy": scores["reward_accuracy"]})
+        emit({
+            "model": cfg.world_model.sequence_model,
+            "config": config_name,
+            "task": task,
+            "k": task_k(task),
+            "sizes": sizes,
+            "window": window,
+            "batch": [cfg.batch_size, window],
+            "updates": target,
+            **scores,
+            "s_per_update": train_s / max(1, target - 1),
+            "flops_per_update": flop_count,
+            "train_env_steps": plan["train_steps"] * N_ENVS,
+            "seed": seed,
+            "curve": list(curve),
+        })  # fmt: skip
+
+
+MODES: dict[str, dict[str, Any]] = {
+    "full": dict(configs=list(CONFIGS), tasks=TASKS, updates=[1000, 3000], seeds=[0],
+                 window=256, batch_size=4, train_steps=32768, heldout_steps=1024, probe_batches=32,
+                 heldout_batches=16),
+    "tiny": dict(configs=["s3m-cpu", "gru-128"], tasks=["repeat4"], updates=[2, 4], seeds=[0],
+                 window=32, batch_size=2, train_steps=128, heldout_steps=96, probe_batches=4,
+                 heldout_batches=2),
+}  # fmt: skip
+
+
+# ---------------------------------------------------------------- report
+
+
+def final(records: list[dict]) -> list[dict]:
+    """Each (config, task, seed)'s record at its largest update count."""
+    last: dict[tuple, dict] = {}
+    for rec in records:
+        ident = (rec["config"], rec["task"], rec["seed"])
+        if ident not in last or rec["updates"] > last[ident]["updates"]:
+            last[ident] = rec
+    return list(last.values())
+
+
+def summary(records: list[dict]) -> dict[tuple[str, str, int], dict[str, Any]]:
+    """(config, task, updates) -> mean reward accuracy over seeds, seeds, s/update, model."""
+    groups: dict[tuple[str, str, int], list[dict]] = {}
+    for rec in records:
+        groups.setdefault((rec["config"], rec["task"], rec["updates"]), []).append(rec)
+    return {
+        key: {
+            "model": recs[0]["model"],
+            "reward_accuracy": [r["reward_accuracy"] for r in recs],
+            "best_probe": float(
+                np.mean([max(v for n, v in r["probe_accuracy"].items()) for r in recs])
+            ),  # fmt: skip
+            "s_per_update": float(np.mean([r["s_per_update"] for r in recs])),
+            "gflop": float(np.mean([r["flops_per_update"] or 0.0 for r in recs])) / 1e9,
+            "seeds": len(recs),
+        }
+        for key, recs in groups.items()
+    }
+
+
+def cheapest(records: list[dict], task: str, model: str, threshold: float = TARGET):
+    """The config of ``model`` that holds ``task`` (every seed's last record >= ``threshold``)
+    at the lowest seconds per update: (config, s/update, updates by which every seed got
+    there, seeds), or None."""
+    held = []
+    for config in dict.fromkeys(r["config"] for r in records):
+        runs = [r for r in records if r["config"] == config and r["task"] == task]
+        if not runs or runs[0]["model"] != model:
+            continue
+        last = final(runs)
+        if min(r["reward_accuracy"] for r in last) < threshold:
+            continue
+        by = max(min(r["updates"] for r in runs if r["seed"] == seed
+                     and r["reward_accuracy"] >= threshold)
+                 for seed in {r["seed"] for r in last})  # fmt: skip
+        held.append((float(np.mean([r["s_per_update"] for r in last])), by, config, len(last)))
+    if not held:
+        return None
+    s, by, config, seeds = min(held)
+    return config, s, by, seeds
+
+
+def verdict(records: list[dict]) -> str:
+    """The README's verdict, from the records alone."""
+    lines = []
+    for task in ("repeat32", "repeat64"):
+        s3m, gru = cheapest(records, task, "s3m"), cheapest(records, task, "gru")
+        tried = sorted({r["config"] for r in records if r["task"] == task})
+        if not tried:
+            continue
+        text = f"k = {task_k(task)}: "
+        if s3m:
+            text += (f"the cheapest S3M holding {TARGET} balanced reward accuracy on every "
+                     f"seed ({s3m[3]}) is `{s3m[0]}` ({s3m[1]:.3f} s per update; every seed "
+                     f"there by {s3m[2]} updates); ")  # fmt: skip
+        else:
+            text += f"no S3M tried holds {TARGET}; "
+        if gru:
+            text += f"the cheapest GRU is `{gru[0]}` ({gru[1]:.3f} s per update"
+            text += f", {gru[1] / s3m[1]:.2f}x the S3M's)." if s3m else ")."
+        else:
+            grus = [c for c in tried if c.startswith("gru")]
+            text += f"no GRU tried ({', '.join(grus) or 'none'}) holds it"
+            costs = [(row["s_per_update"], c) for (c, t, _), row in summary(records).items()
+                     if t == task and row["model"] == "gru"]  # fmt: skip
+            if costs and s3m:
+                most = max(costs)
+                text += (f", the costliest (`{most[1]}`) at {most[0]:.3f} s per update, "
+                         f"{most[0] / s3m[1]:.2f}x the S3M's")  # fmt: skip
+            text += "."
+        lines.append(text)
+    cpu = [r for r in final(records) if r["config"] == "s3m-cpu" and r["task"] == "repeat32"]
+    if cpu:
+        r = cpu[0]
+        best = max(v for n, v in r["probe_accuracy"].items() if n != "all")
+        state = "the state (no part of it holds the answer either)" if best < 0.9 else (
+            "the read-out (the probe succeeds where the reward head fails)")  # fmt: skip
+        lines.append(
+            f"The cpu preset's S3M at k = 32 after {r['updates']} updates: balanced accuracy "
+            f"{r['reward_accuracy']:.3f}, best linear probe of o_(t-k) {best:.3f} "
+            f"(all parts: {r['probe_accuracy']['all']:.3f}; chance 0.25), so its cap is {state}."
+        )
+    seeds = sorted({len(v["reward_accuracy"]) for v in summary(records).values()})
+    lines.append(f"Seeds per row: {', '.join(map(str, seeds))} (the table lists each).")
+    return " ".join(lines) or "No k = 32 or k = 64 record yet."
+
+
+def table(records: list[dict]) -> str:
+    """Markdown: one row per (config, task, updates)."""
+    rows = ["| config | model | task | k | updates | seeds | balanced reward accuracy | best "
+            "probe | s per update | GFLOP per update |",
+            "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
+    for (config, task, updates), row in summary(records).items():
+        accs = ", ".join(f"{a:.3f}" for a in row["reward_accuracy"])
+        rows.append(f"| {config} | {row['model']} | {task} | {task_k(task)} | {updates} | "
+                    f"{row['seeds']} | {accs} | {row['best_probe']:.3f} | "
+                    f"{row['s_per_update']:.3f} | {row['gflop']:.1f} |")  # fmt: skip
+    return "\n".join(rows)
+
+
+def table_with_train(records: list[dict]) -> str:
+    """Markdown, one row per record: held-out and train balanced accuracy (memorising)."""
+    rows = ["| config | task | train env steps | updates | held-out | train windows |",
+            "|---|---|---|---|---|---|"]  # fmt: skip
+    for r in records:
+        rows.append(f"| {r['config']} | {r['task']} | {r.get('train_env_steps', 32768):,} | "
+                    f"{r['updates']} | {r['reward_accuracy']:.3f} | "
+                    f"{r['train_reward_accuracy']:.3f} |")  # fmt: skip
+    return "\n".join(rows)
+
+
+def sizes_table(records: list[dict]) -> str:
+    """Markdown: what the cpu preset's memory rule (``R2IConfig.fit_memory_steps``) picks for
+    every bundled env that declares its memory demand, and what that world model costs (the
+    mean seconds per update of this study's records with the same sizes, one core)."""
+    import r2i_agent  # noqa: F401  (registers the envs)
+    from r2i_agent import bundled_ids
+
+    cpu = get_preset("cpu")
+    rows = ["| envs | past observations held at once (`memory_steps`) | S3M: layers x P x H | "
+            "world-model s per update (this study) | train_ratio | world-model s per env step |",
+            "|---|---|---|---|---|---|"]  # fmt: skip
+    groups: dict[tuple, list[tuple[str, int]]] = {}
+    others = []
+    for env_id in bundled_ids():
+        env = gym.make(env_id)
+        steps = getattr(env.unwrapped, "memory_steps", None)
+        env.close()
+        name = env_id.removeprefix("r2i/").removesuffix("-v0")
+        if steps is None:
+            others.append(name)
+            continue
+        fitted, _ = cpu.fit_memory_steps(steps)
+        wm = fitted.world_model
+        sizes = (wm.ssm.n_layers, wm.ssm.state_size, wm.units)
+        times = [r["s_per_update"] for r in records if r["model"] == "s3m"
+                 and (r["sizes"]["layers"], r["sizes"]["P"], r["sizes"]["units"]) == sizes
+                 and r["sizes"].get("dt_max") == wm.ssm.dt_max]  # fmt: skip
+        cost = f"{np.mean(times):.3f}" if times else "not measured"
+        ratio = fitted.train_ratio / (fitted.batch_size * fitted.batch_length)
+        per_step = f"{fitted.train_ratio:g} | {np.mean(times) * ratio:.3f}" if times else "- | -"
+        family = name.rstrip("0123456789").rstrip("-").removesuffix("-Easy")
+        family = family.removesuffix("-Medium").removesuffix("-Hard")
+        groups.setdefault((family, sizes, cost, per_step), []).append((name, steps))
+    for (_, sizes, cost, per_step), members in groups.items():
+        names = members[0][0] if len(members) == 1 else f"{members[0][0]} ... {members[-1][0]}"
+        low, high = min(s for _, s in members), max(s for _, s in members)
+        demand = f"{low}" if low == high else f"{low}-{high}"
+        if high > MEMORY_SIZES[-1][0]:
+            demand += f" (past the measured {MEMORY_SIZES[-1][0]}: the largest sizes)"
+        rows.append(f"| {names} ({len(members)}) | {demand} | {' x '.join(map(str, sizes))} | "
+                    f"{cost} | {per_step} |")  # fmt: skip
+    rows += ["", f"The other {len(others)} bundled ids ({', '.join(others[:3])}, ...) declare "
+             "no demand and keep the cpu preset's 2 x 64 x 128."]  # fmt: skip
+    return "\n".join(rows)
+
+
+def plot(result: dict[str, Any], path: pathlib.Path) -> None:
+    """Left: balanced accuracy against k, a line per config (largest update count). Right: the
+    frontier, accuracy at k = 32 and 64 against seconds per update, S3M and GRU."""
+    plt = common.pyplot()
+    fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.5))
+    rows = summary(final(result["records"]))
+    for config in dict.fromkeys(c for c, _, _ in rows):
+        points = sorted(
+            (task_k(t), np.mean(r["reward_accuracy"]))
+            for (c, t, _), r in rows.items()
+            if c == config and t != "autoencode"
+        )
+        if points:
+            left.plot(*zip(*points), "o-" if config.startswith("s3m") else "s--", label=config)
+    left.set_xscale("log", base=2)
+    left.set(xlabel="k (RepeatPrevious)", ylabel="balanced reward accuracy",
+             ylim=(0.4, 1.02), title="held-out, at each run's last update count")  # fmt: skip
+    left.axhline(TARGET, color="grey", lw=0.8, ls=":")
+    for (config, task, _), row in rows.items():
+        if task not in ("repeat32", "repeat64"):
+            continue
+        marker = "o" if row["model"] == "s3m" else "s"
+        color = "C0" if task == "repeat32" else "C3"
+        right.scatter(
+            row["s_per_update"],
+            np.mean(row["reward_accuracy"]),
+            marker=marker,
+            color=color,
+            facecolors=color if row["model"] == "s3m" else "none",
+        )
+        right.annotate(config, (row["s_per_update"], np.mean(row["reward_accuracy"])), fontsize=6)
+    right.scatter([], [], marker="o", color="k", label="S3M")
+    right.scatter([], [], marker="s", facecolors="none", color="k", label="GRU")
+    right.scatter([], [], color="C0", label="k = 32")
+    right.scatter([], [], color="C3", label="k = 64")
+    right.axhline(TARGET, color="grey", lw=0.8, ls=":")
+    if any(t in ("repeat32", "repeat64") for _, t, _ in rows):
+        right.set_xscale("log")
+    right.set(
+        xlabel="seconds per update (one core)",
+        ylabel="balanced reward accuracy",
+        ylim=(0.4, 1.02),
+        title="the frontier",
+    )
+    left.legend(fontsize=6)
+    right.legend(fontsize=7)
+    common.save_figure(fig, path, dpi=110)
+
+
+def merge(paths: list[str], out: pathlib.Path, command: str) -> dict[str, Any]:
+    """Join result files: records keyed by (config, task, seed, updates), the latest kept."""
+    parts = [json.loads(pathlib.Path(p).read_text()) for p in paths]
+    records: dict[tuple, dict] = {}
+    for part in parts:
+        for rec in part["records"]:
+            records[(rec["config"], rec["task"], rec["seed"], rec["updates"])] = rec
+    order = {name: i for i, name in enumerate(CONFIGS)}
+    ordered = sorted(records.values(), key=lambda r: (order.get(r["config"], 99), r["config"],
+                                                       TASKS.index(r["task"]), r["seed"],
+                                                       r["updates"]))  # fmt: skip
+    result = {
+        "benchmark": "memory_capacity",
+        "merge_command": command,
+        "merged_from": [
+            {k: p.get(k) for k in ("command", "commit", "machine", "plan")} for p in parts
+        ],  # fmt: skip
+        "records": ordered,
+    }
+    write(result, out, "memory_capacity")
+    return result
+
+
+def write(result: dict[str, Any], out: pathlib.Path, key: str) -> None:
+    out.mkdir(parents=True, exist_ok=True)
+    result["verdict"] = verdict(result["records"])
+    common.write_json(out / f"{key}.json", result)
+    if result["records"]:
+        plot(result, out / f"{key}.png")
+
+
+def main(argv: list[str] | None = None) -> dict[str, Any]:
+    parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    parser.add_argument("--tiny", action="store_true", help="2 configs, repeat4, 4 updates")
+    parser.add_argument("--configs", type=common.comma_list, default=None)
+    parser.add_argument("--tasks", type=common.comma_list, default=None)
+    parser.add_argument("--updates", type=common.comma_list, default=None)
+    parser.add_argument("--seeds", type=common.comma_list, default=None)
+    parser.add_argument("--train-steps", type=int, default=None, help="train steps per env")
+    parser.add_argument("--out", default=str(common.study_dir("memory_capacity")))
+    parser.add_argument("--key", default="memory_capacity")
+    parser.add_argument("--merge", nargs="+", default=None, metavar="JSON")
+    args = parser.parse_args(argv)
+    out = pathlib.Path(args.out)
+    command = common.command_line("memory_capacity.py", argv)
+    if args.merge:
+        return merge(args.merge, out, command)
+    plan = dict(MODES["tiny" if args.tiny else "full"])
+    for name, known in (("configs", CONFIGS), ("tasks", TASKS)):
+        chosen = getattr(args, name)
+        if chosen is not None:
+            unknown = [c for c in chosen if c not in known]
+            if unknown:
+                raise SystemExit(f"unknown {name} {unknown}; choose from {', '.join(known)}")
+            plan[name] = chosen
+    if args.updates:
+        plan["updates"] = [int(u) for u in args.updates]
+    if args.seeds:
+        plan["seeds"] = [int(s) for s in args.seeds]
+    if args.train_steps:
+        plan["train_steps"] = args.train_steps
+    result: dict[str, Any] = {
+        "benchmark": "memory_capacity",
+        "command": command,
+        **common.code_version(),
+        "machine": common.machine_info(),
+        "plan": plan,
+        "records": [],
+    }
+
+    def emit(rec: dict[str, Any]) -> None:
+        rec["commit"] = result.get("commit")
+        result["records"].append(rec)
+        print(f"{rec['config']} {rec['task']} seed {rec['seed']} @ {rec['updates']}: "
+              f"balanced {rec['reward_accuracy']:.3f} (train {rec['train_reward_accuracy']:.3f}), "
+              f"probe {rec['probe_accuracy']}, "
+              f"{rec['s_per_update']:.3f} s/update", flush=True)  # fmt: skip
+        write(result, out, args.key)
+
+    for config in plan["configs"]:
+        for task in plan["tasks"]:
+            for seed in plan["seeds"]:
+                run(config, task, plan["updates"], seed, plan, emit)
+    write(result, out, args.key)
+    return result
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,167 @@
+"""benchmarks/memory_scores.py, memory_capacity.py and cap_diagnosis.py (issue 30).
+
+The scores on hand-made and synthetic cases with known answers; the capacity benchmark's data
+against the env's own rewards, and its tiny mode end to end (JSON schema, plot, verdict).
+"""
+
+from __future__ import annotations
+
+import json
+import pathlib
+from types import ModuleType
+
+import numpy as np
+import pytest
+
+from tests._bench import load_benchmark
+
+
+@pytest.fixture(scope="module")
+def scores() -> ModuleType:
+    return load_benchmark("memory_scores")
+
+
+@pytest.fixture(scope="module")
+def capacity() -> ModuleType:
+    return load_benchmark("memory_capacity")
+
+
+def test_balanced_accuracy_by_hand(scores: ModuleType) -> None:
+    reward = np.array([1.0, 1.0, 1.0, -1.0, 0.0, -1.0])
+    predicted = np.array([0.5, 0.2, -0.1, -0.3, 9.0, 0.4])
+    mask = np.ones(6, bool)
+    # Right answers: 2 of 3 signs right; wrong answers: 1 of 2; the zero reward is not scored.
+    assert scores.balanced_accuracy(predicted, reward, mask) == pytest.approx((2 / 3 + 1 / 2) / 2)
+    # A constant guess scores 0.5 however unbalanced the signs are.
+    assert scores.balanced_accuracy(np.ones(6), reward, mask) == 0.5
+    mask[3] = mask[5] = False
+    assert np.isnan(scores.balanced_accuracy(predicted, reward, mask))
+
+
+def test_lagged_targets_stay_inside_the_episode(scores: ModuleType) -> None:
+    values = np.arange(8)[None]
+    is_first = np.zeros((1, 8), bool)
+    is_first[0, [0, 5]] = True
+    target, valid = scores.lagged_targets(values, is_first, 2)
+    assert valid[0].tolist() == [False, False, True, True, True, False, False, True]
+    assert target[0, valid[0]].tolist() == [0, 1, 2, 5]
+    assert not scores.lagged_targets(values, is_first, 8)[1].any()
+
+
+def test_probe_reads_a_state_that_holds_the_answer_and_not_a_random_one(
+    scores: ModuleType,
+) -> None:
+    rng = np.random.default_rng(0)
+    obs = rng.integers(0, 4, (64, 40))
+    is_first = np.zeros(obs.shape, bool)
+    is_first[:, 0] = True
+    k = 8
+    # A state that holds the last 2k observations one-hot (a shift register), plus noise.
+    onehots = np.eye(4)[obs]
+    register = np.stack([np.roll(onehots, lag, axis=1) for lag in range(2 * k)], 2)
+    holding = register.reshape(*obs.shape, -1) + 0.1 * rng.normal(size=(*obs.shape, 8 * k))
+    random = rng.normal(size=holding.shape)
+    target, valid = scores.lagged_targets(obs, is_first, k)
+    half = obs.shape[0] // 2
+    for state, low, high in ((holding, 0.98, 1.0), (random, 0.18, 0.32)):
+        x, y = state[valid].reshape(-1, state.shape[-1]), target[valid]
+        rows = valid[:half].sum()
+        accuracy = scores.ridge_probe(x[:rows], y[:rows], x[rows:], y[rows:], 4)
+        assert low <= accuracy <= high
+
+
+def test_state_parts_split_z_h_and_each_layer(scores: ModuleType) -> None:
+    state = {
+        "stoch": np.zeros((2, 3, 4, 5)),
+        "deter": np.zeros((2, 3, 7)),
+        "hidden": np.zeros((2, 3, 2, 6), np.complex64),
+    }
+    parts = scores.state_parts(state)
+    assert {n: p.shape for n, p in parts.items()} == {
+        "z": (2, 3, 20),
+        "h": (2, 3, 7),
+        "x0": (2, 3, 12),
+        "x1": (2, 3, 12),
+    }
+    assert set(scores.state_parts({"stoch": state["stoch"], "deter": state["deter"]})) == {
+        "z",
+        "h",
+    }
+
+
+@pytest.mark.parametrize("task", ["repeat8", "autoencode"])
+def test_capacity_data_pays_the_oracle_answer(capacity: ModuleType, task: str) -> None:
+    replay = capacity.collect(task, 600, seed=3)
+    batch = replay.sample(4, 256)
+    paid, valid = capacity.paid_answer(batch)
+    rewarded = valid & (batch["reward"] != 0)
+    assert rewarded.sum() > 100
+    previous = np.zeros_like(batch["action"])
+    previous[:, 1:] = batch["action"][:, :-1]
+    # The env pays + exactly where the action named the oracle's answer.
+    assert np.array_equal(batch["reward"][rewarded] > 0, previous[rewarded] == paid[rewarded])
+    # About half right, as the behaviour policy is built.
+    assert 0.4 < np.mean(batch["reward"][rewarded] > 0) < 0.6
+    if task == "repeat8":  # the answer paid at t is o_{t-k}, shown inside the window
+        obs = batch["obs"]
+        rows, cols = np.nonzero(valid)
+        assert np.array_equal(obs[rows, cols - 8], paid[rows, cols])
+
+
+def test_capacity_tiny_run_writes_records_plot_and_verdict(
+    capacity: ModuleType, tmp_path: pathlib.Path
+) -> None:
+    capacity.main(["--tiny", "--out", str(tmp_path)])
+    data = json.loads((tmp_path / "memory_capacity.json").read_text())
+    assert (tmp_path / "memory_capacity.png").stat().st_size > 0
+    keys = ("model", "task", "k", "sizes", "updates", "reward_accuracy", "probe_accuracy",
+            "s_per_update", "flops_per_update", "seed", "commit")  # fmt: skip
+    assert len(data["records"]) == 4  # 2 configs x 1 task x 2 update counts
+    for rec in data["records"]:
+        assert all(key in rec for key in keys)
+        assert rec["model"] in ("s3m", "gru")
+        assert 0.0 <= rec["reward_accuracy"] <= 1.0
+        assert rec["flops_per_update"] > 0 and rec["s_per_update"] > 0
+        expected = {"z", "h", "all"} | ({"x0", "x1"} if rec["model"] == "s3m" else set())
+        assert set(rec["probe_accuracy"]) == expected
+    assert isinstance(data["verdict"], str)
+    merged = capacity.merge([str(tmp_path / "memory_capacity.json")] * 2, tmp_path / "m", "cmd")
+    assert len(merged["records"]) == 4
+
+
+def test_capacity_verdict_names_the_cheapest_holder(capacity: ModuleType) -> None:
+    def rec(config: str, model: str, task: str, acc: float, s: float) -> dict:
+        return {"config": config, "model": model, "task": task, "updates": 3000, "seed": 0,
+                "reward_accuracy": acc, "probe_accuracy": {"h": 0.3}, "s_per_update": s,
+                "flops_per_update": 1e9}  # fmt: skip
+
+    records = [
+        rec("s3m-a", "s3m", "repeat32", 0.97, 0.2),
+        rec("s3m-b", "s3m", "repeat32", 0.99, 0.4),
+        rec("gru-a", "gru", "repeat32", 0.96, 0.5),
+        rec("s3m-a", "s3m", "repeat64", 0.80, 0.2),
+        rec("gru-a", "gru", "repeat64", 0.60, 0.5),
+    ]
+    text = capacity.verdict(records)
+    assert "k = 32: the cheapest S3M holding 0.95 balanced reward accuracy on every seed (1)" in (
+        text
+    )
+    assert "`s3m-a` (0.200 s per update; every seed there by 3000 updates)" in text
+    assert "`gru-a` (0.500 s per update, 2.50x the S3M's)" in text
+    assert "k = 64: no S3M tried holds 0.95; no GRU tried (gru-a) holds it." in text
+
+
+def test_agent_cost_compares_the_sized_s3m_with_grus_on_its_batch() -> None:
+    import gymnasium as gym
+
+    agent_cost = load_benchmark("agent_cost")
+    found = agent_cost.configs(gym.make("r2i/RepeatPrevious-Medium-v0"), [128, 512])
+    assert list(found) == ["s3m-sized", "gru-128", "gru-512"]
+    s3m = found["s3m-sized"]
+    assert (s3m.world_model.ssm.n_layers, s3m.world_model.ssm.state_size) == (3, 256)
+    for name in ("gru-128", "gru-512"):
+        gru = found[name]
+        assert gru.world_model.sequence_model == "gru"
+        assert gru.world_model.units == gru.world_model.deter == int(name.split("-")[1])
+        assert (gru.batch_size, gru.batch_length, gru.train_ratio) == (
+            s3m.batch_size, s3m.batch_length, s3m.train_ratio)  # fmt: skip
