@@ -258,6 +258,7 @@ def run_agent(
     n_episodes: int,
     eval_at_start: bool = False,
     on_eval: Callable[[dict[str, Any]], None] | None = None,
+    checkpoint: pathlib.Path | None = None,
 ) -> dict[str, Any]:
     """Train ``spec`` on ``env_id`` for ``budget`` env steps, evaluating along the way.
 
@@ -268,6 +269,10 @@ def run_agent(
 
     :param on_eval: called after every evaluation with the record so far (``partial``
         true until the budget is spent), so that a stopped run keeps its curve.
+    :param checkpoint: (R2I) a folder: after every evaluation the model, its replay and the
+        record so far are saved there, and a run that finds them there continues from them
+        (``R2I.load``, ``load_replay_buffer``, ``learn(..., reset_num_timesteps=False)``) in
+        a fresh env seeded apart; the record lists each ``resumed_at`` env step.
     :return: ``env_steps`` (the model's real ``num_timesteps``), ``final_return`` (the last
         evaluation's mean), ``curve`` (one point per evaluation), ``wall_s`` (build, training
         and evaluation), ``train_s``, ``eval_s``.
@@ -276,17 +281,28 @@ def run_agent(
     check_plan([spec], budget, eval_every)
     one_hot = spec.algo == "recurrent-ppo" and needs_one_hot(env_id)
     t_start = time.perf_counter()
-    model = build_agent(spec, env_id, seed)
+    saved = _load_checkpoint(checkpoint, env_id, seed) if spec.algo == "r2i" else None
+    model = build_agent(spec, env_id, seed) if saved is None else saved[0]
     build_s = time.perf_counter() - t_start
     # R2I's settings after its preset resolved them (the cpu preset sizes its windows per env).
     config = getattr(model, "config", None)
     resolved = None
     if config is not None and hasattr(config, "batch_length"):
+        wm = config.world_model
         resolved = {"preset": config.preset, "batch_size": config.batch_size,
                     "batch_length": config.batch_length,
-                    "train_ratio": config.train_ratio}  # fmt: skip
-    train_s = eval_s = 0.0
+                    "train_ratio": config.train_ratio, "sequence_model": wm.sequence_model,
+                    "units": wm.units, "deter": wm.deter}  # fmt: skip
+        if wm.sequence_model == "s3m":
+            resolved.update(n_layers=wm.ssm.n_layers, state_size=wm.ssm.state_size)
+    train_s = eval_s = earlier_s = 0.0
     curve: list[dict[str, Any]] = []
+    resumed: list[int] = []
+    if saved is not None:  # the record so far of a run that stopped
+        before = saved[1]
+        curve, resumed = list(before["curve"]), [*before.get("resumed_at", []),
+                                                 int(model.num_timesteps)]  # fmt: skip
+        train_s, eval_s, earlier_s = before["train_s"], before["eval_s"], before["wall_s"]
 
     def record_eval() -> None:
         nonlocal eval_s
@@ -294,7 +310,9 @@ def run_agent(
         ev = evaluate(model, env_id, seed, n_episodes, one_hot)
         eval_s += time.perf_counter() - t
         curve.append({"env_steps": int(model.num_timesteps),
-                      "elapsed_s": time.perf_counter() - t_start, **ev})  # fmt: skip
+                      "elapsed_s": earlier_s + time.perf_counter() - t_start, **ev})  # fmt: skip
+        if checkpoint is not None and spec.algo == "r2i":
+            _save_checkpoint(checkpoint, model, record())
         if on_eval is not None:
             on_eval({**record(), "partial": int(model.num_timesteps) < budget})
 
@@ -306,7 +324,8 @@ def run_agent(
             "seed": seed,
             "env_steps": int(model.num_timesteps),
             "final_return": curve[-1]["mean_return"],
-            "wall_s": time.perf_counter() - t_start,
+            "wall_s": earlier_s + time.perf_counter() - t_start,
+            "resumed_at": resumed,
             "build_s": build_s,
             "train_s": train_s,
             "eval_s": eval_s,
@@ -319,10 +338,10 @@ def run_agent(
             "curve": list(curve),
         }
 
-    if eval_at_start:
+    done = int(model.num_timesteps) if saved is not None else 0
+    if eval_at_start and saved is None:
         record_eval()
-    done = 0
-    for point in points:
+    for point in (p for p in points if p > done):
         t = time.perf_counter()
         model.learn(point - done, reset_num_timesteps=done == 0)
         train_s += time.perf_counter() - t
@@ -330,6 +349,38 @@ def run_agent(
         record_eval()
     model.env.close()
     return record()
+
+
+def _checkpoint_files(folder: pathlib.Path) -> tuple[pathlib.Path, pathlib.Path, pathlib.Path]:
+    return folder / "model.zip", folder / "replay", folder / "record.json"
+
+
+def _save_checkpoint(folder: pathlib.Path, model: Any, record: dict[str, Any]) -> None:
+    """The model, its replay, then the record (last: a record names a complete save)."""
+    folder.mkdir(parents=True, exist_ok=True)
+    model_path, replay_path, record_path = _checkpoint_files(folder)
+    model.save(model_path)
+    model.save_replay_buffer(replay_path)
+    write_json(record_path, record)
+
+
+def _load_checkpoint(
+    folder: pathlib.Path | None, env_id: str, seed: int
+) -> tuple[Any, dict[str, Any]] | None:
+    """(the saved model with its replay, on a fresh env, its record), or None if none."""
+    if folder is None or not _checkpoint_files(folder)[2].exists():
+        return None
+    from r2i_agent import R2I
+
+    model_path, replay_path, record_path = _checkpoint_files(folder)
+    record = json.loads(record_path.read_text())
+    # A fresh env seeded apart: re-seeding with ``seed`` would replay the run's first episodes.
+    env = make_env(env_id, seed + 7919 * (1 + len(record.get("resumed_at", []))))
+    model = R2I.load(model_path, env=env)
+    model.load_replay_buffer(replay_path.with_suffix(".pkl"))
+    print(f"resuming {record['agent']} on {env_id} seed {seed} from "
+          f"{model.num_timesteps} env steps ({folder})", flush=True)  # fmt: skip
+    return model, record
 
 
 def run_grid(
@@ -343,6 +394,7 @@ def run_grid(
     save: Callable[[list[dict[str, Any]]], None],
     eval_at_start: bool = False,
     adapt: Callable[[str, AgentSpec], AgentSpec] | None = None,
+    checkpoint_dir: pathlib.Path | None = None,
 ) -> list[dict[str, Any]]:
     """:func:`run_agent` for every ``(task name, env id)`` x agent x seed.
 
@@ -351,6 +403,8 @@ def run_grid(
     :param save: called with all records so far after every run (partial results survive).
     :param adapt: the spec to run on an env id (default: the spec as given); each record keeps
         the ``kwargs`` it ran with.
+    :param checkpoint_dir: each R2I run checkpoints to (and resumes from)
+        ``<checkpoint_dir>/<agent>-<task>-s<seed>`` (see :func:`run_agent`).
 
     ``save`` also runs after every evaluation, with the run in progress as its last record
     (``partial: true``), so a stopped benchmark keeps every curve point it measured.
@@ -369,8 +423,11 @@ def run_grid(
                     kwargs = dict(spec.kwargs)
                     save([*records, finish({"task": task, **partial, "kwargs": kwargs})])
 
+                folder = None
+                if checkpoint_dir is not None:
+                    folder = pathlib.Path(checkpoint_dir) / f"{spec.name}-{task}-s{seed}"
                 rec = run_agent(spec, env_id, seed, budget, eval_every, episodes(task),
-                                eval_at_start, on_eval)  # fmt: skip
+                                eval_at_start, on_eval, folder)  # fmt: skip
                 rec = finish({"task": task, **rec, "kwargs": dict(spec.kwargs)})
                 rec["load_average_after"] = load_average()
                 records.append(rec)
@@ -441,6 +498,8 @@ def run_benchmark(
     adapt: Callable[[str, AgentSpec], AgentSpec] | None = None,
     only_tasks: Sequence[str] | None = None,
     only_agents: Sequence[str] | None = None,
+    checkpoint_dir: pathlib.Path | None = None,
+    eval_every: int | None = None,
 ) -> dict[str, Any]:
     """Run the agent benchmark ``name`` in ``mode``; write ``<out>/<name>.json`` and ``.png``.
 
@@ -454,9 +513,13 @@ def run_benchmark(
     :param adapt: per env id, the spec to run (see :func:`run_grid`).
     :param only_tasks: run only these of the mode's task names (``--tasks``).
     :param only_agents: run only these of the agents (``--agents``).
+    :param checkpoint_dir: where R2I runs checkpoint and resume (see :func:`run_grid`).
+    :param eval_every: env steps between evaluations instead of the mode's.
     :return: the result written to the JSON.
     """
     t0 = time.perf_counter()
+    if eval_every:
+        plan = {**plan, "eval_every": int(eval_every)}
     budget = int(steps or plan["steps"])
     r2i = dict(plan["r2i"])
     if r2i_train_ratio is not None:
@@ -502,7 +565,8 @@ def run_benchmark(
 
     records = run_grid(tasks, specs, seed_list, budget, plan["eval_every"],
                        episodes=episodes, finish=finish, save=save,
-                       eval_at_start=eval_at_start, adapt=adapt)  # fmt: skip
+                       eval_at_start=eval_at_start, adapt=adapt,
+                       checkpoint_dir=checkpoint_dir)  # fmt: skip
     result["load_average_end"] = load_average()
     save(records)
     plot(result, out / f"{name}.png")
@@ -668,13 +732,15 @@ def run_main(
     plot: Callable[[dict[str, Any], pathlib.Path], None],
     merge_free: Sequence[str] = (),
     merge_order: tuple[Sequence[str], Sequence[str]] = ((), ()),
+    options: Sequence[str] = (),
 ) -> dict[str, Any]:
     """Parse ``argv``, call ``run`` in the mode ``mode(args)`` picks (or, with ``--merge``,
     :func:`merge_results`), print its report.
 
     ``parser`` has the options of :func:`add_run_arguments`; ``run`` takes ``(mode, out, steps,
     seeds, r2i_train_ratio, command, only_tasks, only_agents)``; ``merge_free`` and
-    ``merge_order`` go to :func:`merge_results` as ``free`` and ``order``. Returns the result.
+    ``merge_order`` go to :func:`merge_results` as ``free`` and ``order``; ``options`` names
+    further parsed arguments passed to ``run`` as keywords. Returns the result.
     """
     args = parser.parse_args(argv)
     args.out = args.out or str(study_dir(name))
@@ -685,7 +751,8 @@ def run_main(
             result = merge_results(name, parts, args.out, plot, command, merge_free, merge_order)
         else:
             result = run(mode(args), args.out, args.steps, args.seeds, args.r2i_train_ratio,
-                         command, args.tasks, args.agents)  # fmt: skip
+                         command, args.tasks, args.agents,
+                         **{name: getattr(args, name) for name in options})  # fmt: skip
     except PlanError as err:  # an unknown --tasks / --agents name, a budget PPO cannot keep
         parser.error(str(err))
     print_report(result, markdown(result), args.out, name)

@@ -61,6 +61,7 @@ PAPER_LOSS = {
     "prior_stop_grad": False,
 }
 R2I_CPU = {"preset": "cpu"}
+SIZED = {"train_ratio": 64.0}
 R2I_TINY = {"preset": "cpu", "batch_size": 2, "batch_length": 8, "learning_starts": 32,
             "train_ratio": 16}  # fmt: skip
 
@@ -81,6 +82,9 @@ def agents(r2i: dict[str, Any], ppo: dict[str, Any]) -> list[common.AgentSpec]:
         common.AgentSpec("dreamerv3-gru", "r2i", {**r2i, "sequence_model": "gru"}),
         common.AgentSpec("recurrent-ppo", "recurrent-ppo", dict(ppo)),
         common.AgentSpec("r2i-paper-loss", "r2i", {**r2i, "sequence_model": "s3m", **PAPER_LOSS}),
+        # Issue 30: the cpu preset's S3M sized for the task's memory (fit_memory), at the
+        # train_ratio of 64 that its MEMORY_SIZES row sets.
+        common.AgentSpec("r2i-sized", "r2i", {**r2i, "sequence_model": "s3m", **SIZED}),
     ]
 
 
@@ -129,7 +133,7 @@ def markdown(result: dict[str, Any]) -> str:
         seeds = f"{n}" + (f" ({part} stopped early)" if part else "")
         steps = "/".join(str(s) for s in row["steps"])
         success = common.mean_sd(row["success"]) if row["success"] else "-"
-        target = TARGETS.get(row["task"]) if row["agent"] == "r2i" else None
+        target = TARGETS.get(row["task"]) if row["agent"] in ("r2i", "r2i-sized") else None
         lines.append(
             f"| {row['task']} | {row['agent']} | {seeds} | {steps} | "
             f"{common.mean_sd(row['returns'])} | {success} | "
@@ -196,12 +200,16 @@ def run(
     command: str | None = None,
     only_tasks: list[str] | None = None,
     only_agents: list[str] | None = None,
+    checkpoint_dir: str | None = None,
+    eval_every: int | None = None,
 ) -> dict[str, Any]:
     """Run ``mode`` ("full", "quick" or "tiny"); write long_memory.json + .png; return it."""
     return common.run_benchmark(
         "long_memory", mode, MODES[mode], out, agents, finish, plot, steps, seeds,
         r2i_train_ratio, command, extra={"targets": TARGETS, "paper_loss": PAPER_LOSS},
         only_tasks=only_tasks, only_agents=only_agents,
+        checkpoint_dir=None if checkpoint_dir is None else pathlib.Path(checkpoint_dir),
+        eval_every=eval_every,
     )  # fmt: skip
 
 
@@ -214,11 +222,19 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--quick", action="store_true", help="RepeatPrevious-Medium, 8192 steps")
     parser.add_argument("--tiny", action="store_true", help="test-sized run")
     common.add_run_arguments(parser, "default: the cpu preset's 256")
+    parser.add_argument("--eval-every", type=int, default=None, help="env steps between evals")
+    parser.add_argument(
+        "--checkpoint-dir", default=None,
+        help="save each R2I run's model and replay after every evaluation, and resume from them",
+    )  # fmt: skip
     # Runs of other budgets merge: each task gets the steps its curve needs (records keep theirs).
     free = ("env_steps", "eval_points")
     # Merged records in the plan's order (task, agent, seed), which every reader then keeps.
     order = ([t for t, _ in TASKS], [a.name for a in agents({}, {})])
-    return common.run_main("long_memory", parser, argv, mode_of, run, markdown, plot, free, order)
+    options = ("checkpoint_dir", "eval_every")
+    return common.run_main(
+        "long_memory", parser, argv, mode_of, run, markdown, plot, free, order, options
+    )
 
 
 if __name__ == "__main__":

@@ -212,3 +212,26 @@ def test_seeds_argument_takes_a_count_or_a_list(long_memory: ModuleType) -> None
     assert common.seed_arg("2,") == [2]
     with pytest.raises(Exception, match="count or a list"):
         common.seed_arg("two")
+
+
+def test_run_agent_checkpoints_and_resumes_an_r2i_run(
+    long_memory: ModuleType, tmp_path: pathlib.Path
+) -> None:
+    """A run stopped after its first evaluation continues from its saved model and replay."""
+    common = long_memory.common
+    tiny = dict(preset="cpu", batch_size=2, batch_length=8, learning_starts=32, train_ratio=16,
+                units=32, deter=32, state_size=16, n_layers=1, stoch=4, classes=4,
+                encoder_units=32, decoder_units=32, head_units=32, actor_units=32)  # fmt: skip
+    spec = common.AgentSpec("r2i", "r2i", tiny)
+    folder = tmp_path / "ckpt"
+    env_id = "r2i/MemoryLength-10-v0"
+    first = common.run_agent(spec, env_id, 0, 64, 64, 1, checkpoint=folder)
+    assert first["env_steps"] == 64 and first["resumed_at"] == []
+    assert {p.name for p in folder.iterdir()} == {"model.zip", "replay.pkl", "record.json"}
+    updates = first["n_updates"]
+    second = common.run_agent(spec, env_id, 0, 128, 64, 1, checkpoint=folder)
+    assert second["resumed_at"] == [64]
+    assert [p["env_steps"] for p in second["curve"]] == [64, 128]
+    assert second["curve"][0] == first["curve"][0]
+    assert second["env_steps"] == 128 and second["n_updates"] > updates
+    assert second["wall_s"] > first["wall_s"]

@@ -52,13 +52,18 @@ def replace_block(text: str, name: str, content: str) -> str:
 # ----------------------------------------------------------------------------- the env table
 
 
-def env_table() -> str:
-    """The bundled environments table, built from the registry by examples/make_env_table.py."""
-    script = ROOT / "examples" / "make_env_table.py"
-    spec = importlib.util.spec_from_file_location("make_env_table", script)
+def _module(path: Path) -> Any:
+    """A script of this repository, loaded as a module."""
+    spec = importlib.util.spec_from_file_location(path.stem, path)
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
+    return module
+
+
+def env_table() -> str:
+    """The bundled environments table, built from the registry by examples/make_env_table.py."""
+    module = _module(ROOT / "examples" / "make_env_table.py")
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         return module.make_table()
@@ -128,6 +133,101 @@ def _long_memory_rows() -> list[list[str]]:
     return rows
 
 
+def _sized_rows() -> list[list[str]]:
+    """long_memory's runs at the sized cpu preset (issue 30): one row per task."""
+    rows: dict[str, list[dict[str, Any]]] = {}
+    machine = None
+    for path in sorted((RESULTS / "long_memory").glob("sized_*.json")):
+        data = json.loads(path.read_text(encoding="utf-8"))
+        machine = machine or data["machine"]
+        for r in data["records"]:
+            rows.setdefault(r["task"], []).append(r)
+    out = []
+    for task, runs in rows.items():
+        cells = []
+        for r in runs:
+            size = r["resolved"]
+            shape = (f"{size['n_layers']} x P {size['state_size']} x H {size['units']}"
+                     if size["sequence_model"] == "s3m" else f"GRU {size['units']}")  # fmt: skip
+            first = next((p["env_steps"] for p in r["curve"] if p["mean_return"] >= 0.8), None)
+            reached = f", first >= 0.8 at {first:,}" if first else ""
+            stop = ", stopped" if r.get("partial") else ""
+            cells.append(f"{r['agent']} ({shape}, train_ratio {size['train_ratio']:g}) seed "
+                         f"{r['seed']}: return {r['final_return']:.2f}{reached}{stop}")  # fmt: skip
+        steps = "/".join(f"{r['env_steps']:,}" for r in runs)
+        out.append([task, _hardware(machine), "; ".join(cells), steps, "long_memory"])
+    return out
+
+
+def sized_runs() -> str:
+    """long_memory's sized runs (issue 30): each JSON's command and its curves."""
+    long_memory = _benchmark("long_memory")
+    lines = []
+    for path in sorted((RESULTS / "long_memory").glob("sized_*.json")):
+        data = json.loads(path.read_text(encoding="utf-8"))
+        commits = ", ".join(sorted({(r.get("commit") or "?")[:7] for r in data["records"]}))
+        lines += [f"`{path.name}`: `{data['command']}` at {commits}, on "
+                  f"{data['machine']['cpu_model']} (one core, `taskset`).", "",
+                  long_memory.markdown(data), ""]  # fmt: skip
+    return "\n".join(lines)
+
+
+def memory_summary() -> str:
+    """The README's sentences on how much R2I remembers on a CPU (issue 30), from the JSONs."""
+    capacity = _benchmark("memory_capacity")
+    records = _load("memory_capacity/memory_capacity.json")["records"]
+    parts = [f"**How much R2I remembers on a CPU, at what cost against the GRU.** The world "
+             f"model alone, scored on held-out RepeatPrevious-k sequences "
+             f"([memory_capacity](benchmarks/results/memory_capacity/README.md)): "
+             f"{capacity.verdict(records)}"]  # fmt: skip
+    by_task: dict[str, list[dict[str, Any]]] = {}
+    for path in sorted((RESULTS / "long_memory").glob("sized_*.json")):
+        for r in json.loads(path.read_text(encoding="utf-8"))["records"]:
+            by_task.setdefault(r["task"], []).append(r)
+    for task, runs in by_task.items():
+        runs.sort(key=lambda r: r["seed"])
+        size = runs[0]["resolved"]
+        firsts = [next((p["env_steps"] for p in r["curve"] if p["mean_return"] >= 0.8), None)
+                  for r in runs]  # fmt: skip
+        seeds = ", ".join(str(r["seed"]) for r in runs)
+        returns = ", ".join(f"{r['final_return']:.2f}" for r in runs)
+        steps = ", ".join(f"{r['env_steps']:,}" for r in runs)
+        first = ", ".join(f"{f:,}" if f else "never" for f in firsts)
+        minutes = ", ".join(f"{r['wall_s'] / 60:.0f}" for r in runs)
+        parts.append(
+            f"The full agent with that S3M ({size['n_layers']} x P {size['state_size']} x "
+            f"H {size['units']}, train_ratio {size['train_ratio']:g}) on {task}, seed"
+            f"{'s' if len(runs) > 1 else ''} {seeds}: return {returns} after {steps} env "
+            f"steps, first at 0.8 or above at {first}, in {minutes} min on one core each."
+        )
+    parts.append(
+        "Rows below without a size are the unsized cpu preset (2 x P64 x H128, "
+        "train_ratio 256; [cap_diagnosis](benchmarks/results/cap_diagnosis/README.md))."
+    )
+    return " ".join(parts)
+
+
+def _capacity_row() -> list[str]:
+    """memory_capacity's frontier in one row (issue 30)."""
+    data = _load("memory_capacity/memory_capacity.json")
+    best: dict[tuple[str, str, int], float] = {}
+    for r in data["records"]:
+        key = (r["config"], r["task"], r["seed"])
+        best[key] = max(best.get(key, 0.0), r["reward_accuracy"])
+    seeds: dict[tuple[str, str], list[float]] = {}
+    for (config, task, _), value in best.items():
+        seeds.setdefault((config, task), []).append(value)
+    cells = []
+    for (config, task), values in seeds.items():
+        if task in ("repeat32", "repeat64"):
+            span = f"{min(values):.3f}" if len(values) == 1 else (
+                f"{min(values):.3f}-{max(values):.3f} over {len(values)} seeds")  # fmt: skip
+            cells.append(f"{config} k={task.removeprefix('repeat')} {span}")
+    result = "world model alone, held-out balanced reward accuracy (each seed's best): "
+    return ["RepeatPrevious-k memory", "2-core CPU", result + ", ".join(cells), "-",
+            "memory_capacity"]  # fmt: skip
+
+
 def _core_curve_row() -> list[str]:
     data = _load("core_curve/A.json")
     last = data["curve"][-1]
@@ -190,8 +290,8 @@ EARLIER_PRESET = {"memory", "dmc_learning", "popgym"}
 
 def status_table() -> str:
     """The README's "what works, on what hardware" table, from the committed results."""
-    rows = [*_memory_rows(), *_long_memory_rows(), _core_curve_row(), _dmc_row(),
-            *_speed_rows(), _soak_row()]  # fmt: skip
+    rows = [*_memory_rows(), *_long_memory_rows(), *_sized_rows(), _capacity_row(),
+            _core_curve_row(), _dmc_row(), *_speed_rows(), _soak_row()]  # fmt: skip
     if not (RESULTS / "speed" / "gpu").exists():
         rows.append(["anything", "GPU", "not measured: no GPU run is committed", "-", "-"])
     for row in rows:
@@ -254,12 +354,58 @@ def presets_table() -> str:
     return table()
 
 
+def _benchmark(name: str) -> Any:
+    """``benchmarks/<name>.py`` as a module (it puts benchmarks/ on ``sys.path`` itself)."""
+    return _module(ROOT / "benchmarks" / f"{name}.py")
+
+
+def capacity_verdict() -> str:
+    """The memory_capacity study's verdict and table, from its JSON (issue 30)."""
+    capacity = _benchmark("memory_capacity")
+    records = _load("memory_capacity/memory_capacity.json")["records"]
+    limited = _load("memory_capacity/limited_data.json")["records"]
+    return "\n".join([
+        f"**Verdict.** {capacity.verdict(records)}", "",
+        "Every run (held-out balanced reward accuracy; chance 0.5; a constant guess 0.5):", "",
+        capacity.table(records), "",
+        "With 32,768 train steps (each replayed about 94 times in 3000 updates) the cpu "
+        "preset's world model scores its train windows far above held-out ones:", "",
+        capacity.table_with_train(limited),
+    ])  # fmt: skip
+
+
+def cap_diagnosis_table() -> str:
+    """The cap_diagnosis study's table, from its JSON files (issue 30, step 0)."""
+    diagnosis = _benchmark("cap_diagnosis")
+    reports = [json.loads(p.read_text(encoding="utf-8"))
+               for p in sorted((RESULTS / "cap_diagnosis").glob("*.json"))]  # fmt: skip
+    baseline = [r for r in reports if r["key"] == "medium_8k"]
+    others = sorted(
+        (r for r in reports if r["key"] != "medium_8k"),
+        key=lambda r: r["key"].startswith("medium_sized"),
+    )  # the fix last
+    return "\n".join([f"**Verdict.** {diagnosis.verdict(baseline + others)}", "",
+                      diagnosis.table(baseline + others)])  # fmt: skip
+
+
+def memory_sizes_table() -> str:
+    """What the cpu preset's memory rule picks for every bundled family (docs/presets.md)."""
+    capacity = _benchmark("memory_capacity")
+    records = _load("memory_capacity/memory_capacity.json")["records"]
+    return capacity.sizes_table(records)
+
+
 BLOCKS: list[tuple[str, str, Callable[[], str]]] = [
     ("README.md", "status", status_table),
     ("README.md", "presets", presets_table),
+    ("README.md", "memory-summary", memory_summary),
     ("docs/environments.md", "envs", env_table),
     ("benchmarks/README.md", "studies", studies_table),
     ("docs/benchmarks.md", "studies", lambda: studies_table(for_docs=True)),
+    ("benchmarks/results/memory_capacity/README.md", "verdict", capacity_verdict),
+    ("benchmarks/results/cap_diagnosis/README.md", "table", cap_diagnosis_table),
+    ("docs/presets.md", "memory", memory_sizes_table),
+    ("benchmarks/results/long_memory/README.md", "sized", sized_runs),
 ]
 """(file relative to the repository root, block name, the function that writes its content)."""
 
