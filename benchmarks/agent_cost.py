@@ -58,6 +58,31 @@ def build(config: Any, env: gym.Env, seed: int = 0) -> tuple[Agent, Any, dict, A
     return agent, state, batch, jax.random.key(1)
 
 
+def verdict(result: dict[str, Any]) -> str:
+    """The study's verdict and table, from its JSON (``tools/generated.py`` writes it)."""
+    records = result["records"]
+    s3m = next(r for r in records if r["config"] == "s3m-sized")
+    equal = result["equal_cost"]
+    lines = [
+        f"**Verdict.** On `{result['env']}`'s spaces and the sized S3M's batch "
+        f"({s3m['batch'][0]} x {s3m['batch'][1]}), the full agent's train step costs "
+        f"{s3m['s_per_step']:.3f} s with the sized S3M ({s3m['n_layers']} x P{s3m['state_size']}"
+        f" x H{s3m['units']}); the GRU nearest that cost is `{equal['config']}` "
+        f"(units = deter = {equal['units']}), at {equal['ratio_to_s3m']:.2f}x the S3M's seconds "
+        "per step, so it is the equal-cost GRU of the long-memory runs.",
+        "",
+        "| config | model | units / deter | s per train step (median) | x the S3M's | GFLOP per step |",
+        "|---|---|---|---|---|---|",
+    ]
+    for r in records:
+        lines.append(
+            f"| {r['config']} | {r['sequence_model']} | {r['units']} / {r['deter']} | "
+            f"{r['s_per_step']:.3f} | {r['s_per_step'] / s3m['s_per_step']:.2f} | "
+            f"{r['flops_per_step'] / 1e9:.1f} |"
+        )
+    return "\n".join(lines)
+
+
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--env", default="r2i/RepeatPrevious-Medium-v0")

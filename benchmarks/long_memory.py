@@ -62,6 +62,7 @@ PAPER_LOSS = {
 }
 R2I_CPU = {"preset": "cpu"}
 SIZED = {"train_ratio": 64.0}
+GRU_EQUAL_COST = {"units": 256, "deter": 256}
 R2I_TINY = {"preset": "cpu", "batch_size": 2, "batch_length": 8, "learning_starts": 32,
             "train_ratio": 16}  # fmt: skip
 
@@ -85,6 +86,10 @@ def agents(r2i: dict[str, Any], ppo: dict[str, Any]) -> list[common.AgentSpec]:
         # Issue 30: the cpu preset's S3M sized for the task's memory (fit_memory), at the
         # train_ratio of 64 that its MEMORY_SIZES row sets.
         common.AgentSpec("r2i-sized", "r2i", {**r2i, "sequence_model": "s3m", **SIZED}),
+        # The GRU of equal cost per full-agent train step on the sized S3M's batch
+        # (benchmarks/results/agent_cost: gru-256 at 0.87x the sized S3M's seconds per step).
+        common.AgentSpec("dreamerv3-gru-sized", "r2i",
+                         {**r2i, "sequence_model": "gru", **SIZED, **GRU_EQUAL_COST}),  # fmt: skip
     ]
 
 

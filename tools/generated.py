@@ -348,10 +348,9 @@ def studies_table(for_docs: bool = False) -> str:
 
 
 def presets_table() -> str:
-    """The README's "Paper presets" table, from ``r2i_agent.config.PRESETS`` (issue 19)."""
-    from r2i_agent.preset_table import presets_table as table
-
-    return table()
+    """The README's "Paper presets" table, from ``r2i_agent.config.PRESETS`` (issue 19), built
+    by ``tools/preset_table.py``."""
+    return _module(ROOT / "tools" / "preset_table.py").presets_table()
 
 
 def _benchmark(name: str) -> Any:
@@ -388,6 +387,11 @@ def cap_diagnosis_table() -> str:
                       diagnosis.table(baseline + others)])  # fmt: skip
 
 
+def agent_cost_verdict() -> str:
+    """The agent_cost study's verdict and table, from its JSON (issue 30, item 4)."""
+    return _benchmark("agent_cost").verdict(_load("agent_cost/agent_cost.json"))
+
+
 def memory_sizes_table() -> str:
     """What the cpu preset's memory rule picks for every bundled family (docs/presets.md)."""
     capacity = _benchmark("memory_capacity")
@@ -405,6 +409,7 @@ BLOCKS: list[tuple[str, str, Callable[[], str]]] = [
     ("benchmarks/results/memory_capacity/README.md", "verdict", capacity_verdict),
     ("benchmarks/results/cap_diagnosis/README.md", "table", cap_diagnosis_table),
     ("docs/presets.md", "memory", memory_sizes_table),
+    ("benchmarks/results/agent_cost/README.md", "verdict", agent_cost_verdict),
     ("benchmarks/results/long_memory/README.md", "sized", sized_runs),
 ]
 """(file relative to the repository root, block name, the function that writes its content)."""
