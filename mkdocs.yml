@@ -37,7 +37,6 @@ plugins:
         python:
           options:
             extensions:
-              - tools/griffe_extensions.py:PackageDirs
               - tools/griffe_extensions.py:SphinxRoles
             docstring_style: sphinx
             show_source: false

@@ -2,7 +2,8 @@
 
 Trains ``R2I(env_id, preset="cpu", train_ratio=128, seed=0)`` in chunks of ``--chunk``
 agent steps and, after each chunk, evaluates 3 deterministic episodes with SB3's
-``evaluate_policy`` on the training VecEnv. A random policy returns about 13 (env_specs §4).
+``evaluate_policy`` on the training VecEnv. A random policy returns about 13 (measured in
+``tests/test_dmc.py``).
 
     python benchmarks/dmc_learning.py [--chunks 3] [--chunk 2500] [--out DIR]
 

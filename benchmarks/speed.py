@@ -416,9 +416,9 @@ def install_revision(rev: str, root: str | os.PathLike[str]) -> dict[str, Any]:
     """Check ``rev`` out into ``root/src`` and install it apart into ``root/site``.
 
     ``git archive`` of the commit (no worktree is registered in the shared repository), then
-    ``pip install --no-deps --no-build-isolation --target root/site`` (not editable: the
-    package maps the top-level envs/ and wrappers/ folders into ``r2i_agent``, so a plain
-    ``PYTHONPATH`` to a checkout would not import). A worker with ``PYTHONPATH=root/site`` and
+    ``pip install --no-deps --no-build-isolation --target root/site`` (not editable: commits
+    before issue 31 mapped top-level envs/ and wrappers/ folders into ``r2i_agent``, so a plain
+    ``PYTHONPATH`` to their checkout would not import). A worker with ``PYTHONPATH=root/site`` and
     its working folder outside the repository imports that copy (``PYTHONPATH`` precedes the
     editable install's finder, which ``sys.meta_path`` consults after the path); the returned
     ``module_file`` is checked to lie under ``site``.

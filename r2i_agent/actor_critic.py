@@ -35,7 +35,8 @@ class Actor(nn.Module):
 
 
 class Critic(nn.Module):
-    """v(features) as twohot logits over symlog bins; zero-initialised output (spec §3.6)."""
+    """v(features) as twohot logits over symlog bins; zero-initialised output (official
+    ``configs.yaml``: ``critic.outscale: 0.0``)."""
 
     cfg: ActorCriticConfig
     bins: int = 255
@@ -112,7 +113,8 @@ def imagine(
 def lambda_returns(
     reward: jax.Array, cont: jax.Array, value: jax.Array, gamma: float, lam: float
 ) -> jax.Array:
-    """R_t = r_{t+1} + gamma c_{t+1} ((1 - lam) v_{t+1} + lam R_{t+1}), R_H = v_H (spec §3.8).
+    """R_t = r_{t+1} + gamma c_{t+1} ((1 - lam) v_{t+1} + lam R_{t+1}), R_H = v_H
+    (DreamerV3 eq. 7; official ``agent.py``, ``VFunction.score``).
 
     ``reward``, ``cont``, ``value``: (H + 1, K), indexed by trajectory state. Returns (H, K).
     """
@@ -128,7 +130,8 @@ def lambda_returns(
 
 
 class ReturnNorm(NamedTuple):
-    """EMA of the 5th and 95th return percentiles (spec §3.7), both starting at 0."""
+    """EMA of the 5th and 95th return percentiles, both starting at 0 (official ``jaxutils.py``,
+    ``Moments``, ``perc_ema``)."""
 
     low: jax.Array
     high: jax.Array

@@ -49,7 +49,8 @@ from r2i_agent.world_model import (
 
 sg = jax.lax.stop_gradient
 
-# S5 parameters get their own optimiser chain each, without weight decay (spec §3.11).
+# S5 parameters get their own optimiser chain each, without weight decay (official
+# ``jaxutils.py``, ``Optimizer``).
 SSM_PARAM_NAMES = ("Lambda_re", "Lambda_im", "B", "C", "D", "log_step")
 FLAG_KEYS = ("is_first", "is_last", "is_terminal")
 
@@ -84,10 +85,11 @@ def _kernel_mask(params: Any) -> Any:
 
 
 def adam_chain(lr: float, eps: float, clip: float, weight_decay: float = 0.0):
-    """Global-norm clip -> Adam -> (decoupled weight decay) -> -lr (spec §3.11)."""
+    """Global-norm clip -> Adam -> (decoupled weight decay) -> -lr (official ``jaxutils.py``,
+    ``Optimizer``)."""
     parts = [optax.clip_by_global_norm(clip), optax.scale_by_adam(eps=eps)]
     if weight_decay:
-        # Decoupled weight decay on dense/conv kernels only (spec §3.11).
+        # Decoupled weight decay on dense/conv kernels only (official ``jaxutils.py``).
         parts.append(optax.add_decayed_weights(weight_decay, mask=_kernel_mask))
     parts.append(optax.scale(-lr))
     return optax.chain(*parts)
@@ -418,7 +420,8 @@ class Agent:
         returns: jax.Array,
         weight: jax.Array,
     ) -> jax.Array:
-        """Twohot NLL of the lambda-return plus the slow-critic regulariser (spec §3.9)."""
+        """Twohot NLL of the lambda-return plus the slow-critic regulariser (official
+        ``agent.py``, ``VFunction.loss``)."""
         cfg = self.config.actor_critic
         bins = dists.twohot_bins(self.config.world_model.reward_bins)
         logits = self.critic.apply(critic_params, feat)

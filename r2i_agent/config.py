@@ -33,7 +33,7 @@ class SSMConfig:
     # on CPU, where it is the faster of the two (ssm.resolve_scan).
     scan: Literal["auto", "parallel", "sequential"] = "auto"
     # Scale of C̃'s init: "r2i" std 1/sqrt(P*H), the official code's (its lecun_normal has
-    # fan_in P*H; spec §1.3 item 7), or "s5" std 1/sqrt(P), S5's own (sqrt(H) times larger).
+    # fan_in P*H; official ``ssm/mimo.py``), or "s5" std 1/sqrt(P), S5's own (sqrt(H) times larger).
     c_init: Literal["r2i", "s5"] = "r2i"
     # True: Re(Λ) is clipped to <= -1e-4 in the forward pass (S5's clip_eigs), so |Λ̄| < 1 and
     # a long scan cannot overflow. Off in the paper and the official code (clip_eigs: False).
@@ -55,7 +55,7 @@ class WorldModelConfig:
     encoder_units: int = 512
     cnn_depth: int = 32  # image encoder/decoder base depth d (channels d, 2d, 4d, 8d)
     # Vector decoder MLP: 1 x 512 in the official POPGym config (enc/dec mlp 1 x 512), as deep
-    # as the encoder in every official config (spec §2.2).
+    # as the encoder in every official config (official ``configs.yaml``).
     decoder_layers: int = 1
     decoder_units: int = 512
     # True: one-hot vector observations are symlogged like other vectors, in the encoder and
@@ -103,7 +103,7 @@ class ActorCriticConfig:
     # Imagination starts: 0 = every posterior state of the batch (paper, DreamerV3); n > 0 =
     # n of them drawn without replacement each train step (cheaper on a CPU).
     imag_starts: int = 0
-    gamma: float = 1.0 - 1.0 / 333.0  # official horizon 333 (spec §2.1); Table 2 rounds to 0.997
+    gamma: float = 1.0 - 1.0 / 333.0  # official horizon 333; Table 2 rounds to 0.997
     lam: float = 0.95
     entropy: float = 3e-4
     slow_critic_fraction: float = 0.02
@@ -406,7 +406,7 @@ def _small_memory() -> R2IConfig:
 def _popgym() -> R2IConfig:
     """``small-memory`` with 5 SSM layers: the POPGym sizes of chandar-lab/Recall2Imagine PR #4
     (branch ``popgym``, "config fix", the maintainers' correction of ``main``'s mismatched
-    POPGym sizes; spec §2.2): units 1024, h 512, x 512."""
+    POPGym sizes; official PR #4): units 1024, h 512, x 512."""
     return _small_memory().override(n_layers=5, preset="popgym")
 
 

@@ -1,4 +1,4 @@
-"""DreamerV3 output distributions as pure functions (spec §3.1-3.4, §3.6).
+"""DreamerV3 output distributions as pure functions (official ``jaxutils.py``, ``nets.py``).
 
 symlog/symexp, twohot regression over symlog-spaced bins, unimix categoricals with
 straight-through samples, their KL, and the bounded Normal used for Box actions.
@@ -22,7 +22,7 @@ def symexp(x: jax.Array) -> jax.Array:
     return jnp.sign(x) * jnp.expm1(jnp.abs(x))
 
 
-# ------------------------------------------------------------------ twohot (spec §3.2)
+# ------------------------------------------------------------------ twohot (``jaxutils.py``)
 
 
 def twohot_bins(num_bins: int = 255, low: float = -20.0, high: float = 20.0) -> jax.Array:
@@ -53,7 +53,7 @@ def twohot_nll(logits: jax.Array, target: jax.Array, bins: jax.Array) -> jax.Arr
     return -jnp.sum(twohot_encode(target, bins) * jax.nn.log_softmax(logits, -1), -1)
 
 
-# -------------------------------------------------------------- categoricals (spec §3.3)
+# -------------------------------------------------------------- categoricals (``nets.py``)
 
 
 def unimix_logits(logits: jax.Array, unimix: float) -> jax.Array:
@@ -121,7 +121,7 @@ def categorical_log_prob(logits: jax.Array, onehot: jax.Array) -> jax.Array:
     return jnp.sum(jax.nn.log_softmax(logits, -1) * onehot, -1)
 
 
-# --------------------------------------------------------- bounded Normal (spec §3.6)
+# --------------------------------------------------------- bounded Normal (``nets.py``)
 
 
 def bounded_normal_params(raw_mean: jax.Array, raw_std: jax.Array) -> tuple[jax.Array, jax.Array]:

@@ -1,4 +1,4 @@
-"""Network blocks (spec §3.6): Linear -> LayerNorm -> SiLU MLPs, 64x64 CNN encoder/decoder."""
+"""Network blocks (official ``nets.py``): Linear -> LayerNorm -> SiLU MLPs, 64x64 CNN coders."""
 
 from __future__ import annotations
 
@@ -93,7 +93,7 @@ class ConvDecoder(nn.Module):
         minres = (height // factor, width // factor)
         lead = features.shape[:-1]
         top = self.depth * 2 ** (self.stages - 1)
-        # A plain Linear with the official default init, uniform fan-avg (spec §3.6).
+        # A plain Linear with the official default init, uniform fan-avg (official ``nets.py``).
         dense = nn.Dense(int(np.prod(minres)) * top, kernel_init=fan_avg_init(1.0, "uniform"))
         x = dense(features.reshape((-1, features.shape[-1])))
         x = x.reshape((-1, *minres, top))

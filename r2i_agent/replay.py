@@ -5,18 +5,17 @@ windows of ``batch_length`` consecutive records of one stream, shaped ``(B, T, .
 may cross any number of episode boundaries: the stored ``is_first`` / ``is_last`` /
 ``is_terminal`` flags travel with it and the world model's resettable scan handles them.
 
-This mirrors the reference's chunked, disk-backed replay (``generic_lfs.py``; spec §2.3), which
+This mirrors the official chunked, disk-backed replay (``embodied/replay/generic_lfs.py``), which
 also yields uniformly offset windows that ignore episode boundaries and are evicted FIFO. By
 default it keeps everything in preallocated NumPy arrays; with ``directory=PATH`` the streams
 live in chunked ``.npy`` files under ``PATH`` instead (:mod:`r2i_agent.replay_disk`: bounded
 process memory, crash-safe, resumable), and sampling gives exactly the same windows.
 Keeping ``B x T`` constant and marking boundaries with ``is_first`` (instead of padding whole
-episodes) is what the "sequence sampling" complaints in the API contract (§5) ask for;
-``state_dict`` / ``save`` / ``load`` make the buffer resumable (contract §5, "Resuming
-training").
+episodes) is what users of recurrent SB3 agents ask of a sequence replay; ``state_dict`` /
+``save`` / ``load`` make the buffer resumable (``R2I.save_replay_buffer``).
 
-Step record convention (spec §2.3): record ``t`` holds obs ``o_t``, the reward received on arrival
-at ``o_t``, the flags, and the action chosen at ``o_t``.
+Step record convention (DreamerV3's; :mod:`r2i_agent.episodes`): record ``t`` holds obs
+``o_t``, the reward received on arrival at ``o_t``, the flags, and the action chosen at ``o_t``.
 """
 
 from __future__ import annotations
@@ -379,7 +378,8 @@ class SequenceReplay:
         pairs, so a longer stream is drawn proportionally more often. Windows may cross episode
         boundaries and keep the stored flags, except that ``is_first[:, 0]`` is set to True (if
         the key exists): training sequences start from the initial latent state, and the carried
-        train state is discarded every batch (spec §2.3), so the first step must reset the model.
+        train state is discarded every batch (official ``train.py``), so the first step must
+        reset the model.
 
         ``rng`` draws the windows instead of the buffer's own seeded generator (which it then
         leaves untouched), e.g. for diagnostics that must not change what training samples.

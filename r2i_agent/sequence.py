@@ -48,7 +48,8 @@ class _LatentHeads(nn.Module):
         cfg = self.cfg
         latent = cfg.stoch * cfg.classes
         self.img_out = Dense(cfg.units)
-        # The *_stats layers keep the official Linear's default init, uniform fan-avg (spec §1.5).
+        # The *_stats layers keep the official Linear's default init, uniform fan-avg
+        # (``ssm_nets.py``).
         self.img_stats = Dense(latent, norm=False, act=False, init="uniform")
         self.obs_out = Dense(cfg.units)
         self.obs_stats = Dense(latent, norm=False, act=False, init="uniform")

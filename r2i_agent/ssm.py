@@ -11,9 +11,9 @@ with a complex diagonal Λ (HiPPO-N init), complex B̃ (P, H), C̃ (H, P) and re
 
 Episode boundaries. ``is_first[t]`` means step ``t`` opens a new episode: the state it continues
 from is replaced by ``x_init`` (the learned or zero initial state), i.e.
-``x_t = Λ̄ ⊙ x_init + B̄ u_t``. Unlike R2I's ``fast_scan`` this is aligned with the flag of the
-same step (no one-step-early reset) and uses an exactly associative operator even when
-``x_init != 0`` (see the R2I spec §1.4, pitfalls 1 and 2).
+``x_t = Λ̄ ⊙ x_init + B̄ u_t``. Unlike ``fast_scan`` in R2I's ``ssm/common.py`` this is aligned
+with the flag of the same step (no one-step-early reset) and uses an exactly associative
+operator even when ``x_init != 0`` (R2I's ``init`` operator is associative only at 0).
 
 Three modes, identical maths, shared parameters:
 
@@ -61,7 +61,7 @@ SSM_PRECISION = jax.lax.Precision.HIGHEST
 
 
 # --------------------------------------------------------------------------------------------
-# Initialisation (HiPPO-N, block-diagonal) -- Appendix B; spec §1.3
+# Initialisation (HiPPO-N, block-diagonal) -- Appendix B; official ``ssm/mimo.py``
 # --------------------------------------------------------------------------------------------
 
 
@@ -115,7 +115,7 @@ def hippo_n_init(block_size: int, n_blocks: int) -> tuple[jax.Array, jax.Array, 
 
 
 # --------------------------------------------------------------------------------------------
-# Discretisation -- paper §2.1 eq. (2); spec §1.3
+# Discretisation -- paper §2.1 eq. (2); official ``ssm/mimo.py``
 # --------------------------------------------------------------------------------------------
 
 
@@ -152,7 +152,7 @@ def discretize(
 
 
 # --------------------------------------------------------------------------------------------
-# Resettable scan -- Appendix C; spec §1.4 (pitfalls 1-3)
+# Resettable scan -- Appendix C; official ``ssm/common.py``
 # --------------------------------------------------------------------------------------------
 
 
@@ -203,7 +203,7 @@ def resettable_scan(
     x_{t−1}, and x_{−1} = x0. Resets are folded into the leaves,
     a'_t = (1 − d_t)·a_t and b'_t = bu_t + d_t·a_t·x_init, and x0 into the first leaf,
     b'_0 += a'_0·x0; then the plain :func:`scan_operator` is scanned. This is exactly
-    associative for any x_init (unlike R2I's ``init`` operator, spec §1.4 pitfall 2) and
+    associative for any x_init (unlike R2I's ``init`` operator in ``ssm/common.py``) and
     aligns a reset with the flag of its own step (pitfall 1). Differentiation (forward and
     reverse mode) goes through an exact custom JVP that is itself a linear scan.
 
@@ -308,7 +308,7 @@ def sequential_scan(
 
 
 def complex_to_features(x: jax.Array) -> jax.Array:
-    """Complex SSM states to real policy/critic features (spec §1.6).
+    """Complex SSM states to real policy/critic features (paper §3.1, "policy inputs").
 
     Args:
         x: complex64 (..., L, P).
@@ -354,7 +354,7 @@ def step_kernels(
 
 
 # --------------------------------------------------------------------------------------------
-# flax.linen modules -- paper §3.1 (architecture details), Appendix B; spec §1.3, §1.5
+# flax.linen modules -- paper §3.1, Appendix B; official ``ssm/mimo.py``, ``ssm_nets.py``
 # --------------------------------------------------------------------------------------------
 
 
@@ -379,9 +379,18 @@ def resolve_scan(mode: str) -> str:
     return "sequential" if jax.default_backend() == "cpu" else "parallel"
 
 
-class _SSMFields:
-    """Shared by the three SSM modules: the ``step`` shorthand, and the kwargs that hand their
-    common settings (state size, blocks, dt range, discretisation, C init) to a submodule."""
+class _SSMModule(nn.Module):
+    """The settings the three SSM modules share (state size P, HiPPO blocks J, the Δ range,
+    discretisation, C init, eigenvalue clip), the ``step`` shorthand, and the kwargs that hand
+    them to a submodule."""
+
+    state_size: int
+    n_blocks: int = 8
+    dt_min: float = 1e-3
+    dt_max: float = 1e-1
+    discretization: Discretization = "bilinear"
+    c_init: Literal["s5", "r2i"] = "s5"
+    clip_eigs: bool = False
 
     def step(
         self,
@@ -394,18 +403,14 @@ class _SSMFields:
         return self(u, is_first, x_prev, x_init, mode="step")
 
     def _ssm_kwargs(self) -> dict[str, Any]:
-        return {
-            "state_size": self.state_size,
-            "n_blocks": self.n_blocks,
-            "dt_min": self.dt_min,
-            "dt_max": self.dt_max,
-            "discretization": self.discretization,
-            "c_init": self.c_init,
-            "clip_eigs": self.clip_eigs,
-        }
+        return {name: getattr(self, name) for name in _SSM_SETTINGS}
 
 
-class S5SSM(_SSMFields, nn.Module):
+_SSM_SETTINGS = ("state_size", "n_blocks", "dt_min", "dt_max", "discretization", "c_init",
+                 "clip_eigs")  # fmt: skip
+
+
+class S5SSM(_SSMModule):
     """One S5 (MIMO, diagonal) SSM layer with resettable state (paper §3.1, Appendix B).
 
     Parameters (all float32):
@@ -415,7 +420,7 @@ class S5SSM(_SSMFields, nn.Module):
         ``B``: (P, H, 2) [Re, Im] of B̃ = V⁻¹·B₀, B₀ real lecun_normal (fan_in P).
         ``C``: (H, P, 2) [Re, Im] of C̃ = C₀·V, with C₀ re/im each ~ N(0, 1/P) (S5 scale,
             ``c_init="s5"``, default) or ~ N(0, 1/(P·H)) (R2I's √H-smaller scale,
-            ``c_init="r2i"``, spec §1.3 item 7).
+            ``c_init="r2i"``, official ``ssm/mimo.py``).
         ``D``: (H,) ~ N(0, 1).
         ``log_step``: (P,) ~ U[log dt_min, log dt_max]; Δ = exp(log_step) per state.
 
@@ -433,14 +438,6 @@ class S5SSM(_SSMFields, nn.Module):
     when it holds them, and stores them there when the collection is mutable (never at
     ``init``: the parameters hold no kernels).
     """
-
-    state_size: int
-    n_blocks: int = 8
-    dt_min: float = 1e-3
-    dt_max: float = 1e-1
-    discretization: Discretization = "bilinear"
-    c_init: Literal["s5", "r2i"] = "s5"
-    clip_eigs: bool = False
 
     @nn.compact
     def __call__(
@@ -530,21 +527,13 @@ class S5SSM(_SSMFields, nn.Module):
         return y, xs
 
 
-class SSMLayer(_SSMFields, nn.Module):
-    """S5 SSM → GeLU → GLU → residual → post-LayerNorm (paper §3.1; spec §1.5).
+class SSMLayer(_SSMModule):
+    """S5 SSM → GeLU → GLU → residual → post-LayerNorm (paper §3.1; official ``ssm_nets.py``).
 
     out = LayerNorm(u + Dense_H(g) ⊙ σ(Dense'_H(g))), g = gelu(S5(u)); flax default tanh
     GeLU, LayerNorm eps 1e-6. Same call signature and modes as :class:`S5SSM`; returns
     ``(out: float32 like u, states: complex64 (..., T, P) or (..., P) in step mode)``.
     """
-
-    state_size: int
-    n_blocks: int = 8
-    dt_min: float = 1e-3
-    dt_max: float = 1e-1
-    discretization: Discretization = "bilinear"
-    c_init: Literal["s5", "r2i"] = "s5"
-    clip_eigs: bool = False
 
     @nn.compact
     def __call__(
@@ -563,8 +552,8 @@ class SSMLayer(_SSMFields, nn.Module):
         return out, xs
 
 
-class SSMStack(_SSMFields, nn.Module):
-    """L stacked :class:`SSMLayer` s: the S3M sequence model f_θ (paper §3.1; spec §1.5).
+class SSMStack(_SSMModule):
+    """L stacked :class:`SSMLayer` s: the S3M sequence model f_θ (paper §3.1; ``ssm_nets.py``).
 
     Call ``module(u, is_first, x, x_init, mode=...)``:
         * ``mode="parallel"`` (default) / ``"sequential"`` / ``"auto"`` (the faster of the two
@@ -578,14 +567,7 @@ class SSMStack(_SSMFields, nn.Module):
     ``glu_gate``, ``norm``). A Python loop runs over layers only, never over time.
     """
 
-    n_layers: int
-    state_size: int
-    n_blocks: int = 8
-    dt_min: float = 1e-3
-    dt_max: float = 1e-1
-    discretization: Discretization = "bilinear"
-    c_init: Literal["s5", "r2i"] = "s5"
-    clip_eigs: bool = False
+    n_layers: int = 1
 
     @nn.compact
     def __call__(

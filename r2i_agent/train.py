@@ -22,9 +22,9 @@ from stable_baselines3.common.vec_env import VecEnv
 from r2i_agent.agent import FLAG_KEYS, Agent, TrainState, split_key
 from r2i_agent.checks import check_observations, check_rewards
 from r2i_agent.config import R2IConfig
+from r2i_agent.episodes import StepRecord, VecEpisodeTracker
 from r2i_agent.replay import SequenceReplay
 from r2i_agent.spaces import from_env_action, to_env_action
-from r2i_agent.wrappers.episode import StepRecord, VecEpisodeTracker
 
 SKIP_WINDOW = 100
 """Updates over which :meth:`Learner.train` watches the share skipped as non-finite."""

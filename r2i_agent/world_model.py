@@ -1,4 +1,5 @@
-"""The world model: encoder, sequence model, heads, and its loss (paper §3.1, Eq. 1-4; spec §3.5).
+"""The world model: encoder, sequence model, heads, and its loss (paper §3.1, Eq. 1-4; official
+``agent.py``, ``WorldModel.loss``).
 
 Shapes: B batch, T replay length, E embedding, A action encoding, S x K latents.
 The batch dict holds the observation keys, ``action`` (B, T) int or (B, T, A) float,
@@ -36,7 +37,7 @@ def _vector_input(
 ) -> jax.Array:
     """One non-image observation entry -> float32 (..., size): a symlog vector, or a one-hot,
     symlogged too (0 or log 2) with ``symlog_onehot`` as the official code's ``symlog_inputs``
-    and ``symlog_mse`` do with every vector key (spec §3.1)."""
+    and ``symlog_mse`` do with every vector key (official ``jaxutils.py``)."""
     batch_shape = value.shape[:lead]
     if key.kind == "onehot":
         value = value.reshape((*batch_shape, len(key.nvec))).astype(jnp.int32)
@@ -68,7 +69,8 @@ def decoder_targets(
 
 
 def features(state: State, which: str = "output") -> jax.Array:
-    """Actor/critic/head inputs (spec §1.6): output (z, h), hidden (z, x) or full (z, h, x).
+    """Actor/critic/head inputs (paper §3.1; official ``actor.inputs``): output (z, h), hidden
+    (z, x) or full (z, h, x).
 
     Complex x becomes [Re, Im] interleaved per state, layer-major. A GRU has no separate x:
     its recurrent state is h, so "hidden" and "full" fall back to (z, h).
@@ -269,7 +271,7 @@ def world_model_loss(
 def reward_loss(
     cfg: WorldModelConfig, out: jax.Array, reward: jax.Array, scale: jax.Array | float = 1.0
 ) -> jax.Array:
-    """-log p(r): twohot NLL over symlog bins (spec §3.4), or (out - symlog(r) / s)^2."""
+    """-log p(r): twohot NLL over symlog bins (``jaxutils.py``), or (out - symlog(r) / s)^2."""
     if cfg.reward_head == "symlog_mse":
         return (out[..., 0] - dists.symlog(reward) / sg(scale)) ** 2
     return dists.twohot_nll(out, reward, dists.twohot_bins(cfg.reward_bins))

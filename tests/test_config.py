@@ -1,10 +1,12 @@
 """Tests for r2i_agent.config: presets (paper Appendix "Algorithm Hyperparameters", Tables 1-2;
-spec §2.1-2.2), nested ``override``, frozenness, dict round trips and validation."""
+official ``configs.yaml``), nested ``override``, frozenness, dict round trips and validation."""
 
 from __future__ import annotations
 
 import dataclasses
+import importlib.util
 import json
+import pathlib
 from typing import Any
 
 import pytest
@@ -18,6 +20,8 @@ from r2i_agent.config import (
     field_names,
     get_preset,
 )
+
+TOOLS = pathlib.Path(__file__).resolve().parents[1] / "tools"
 
 ALL_PRESETS = ("small-memory", "popgym", "bsuite", "small", "medium-memory", "cpu")
 
@@ -49,7 +53,7 @@ def test_table_1_sizes(name: str) -> None:
 
 
 def test_popgym_preset_uses_pr4_sizes() -> None:
-    """Spec §2.2 (PR #4 column): H 1024, P 512, L 5, deter 512, enc 1x512, heads 2x512,
+    """Official ``configs.yaml``: H 1024, P 512, L 5, deter 512, enc 1x512, heads 2x512,
     (stoch, hidden) policy inputs, 4 x 1024 batches, train ratio 64."""
     cfg = get_preset("popgym")
     wm, ac = cfg.world_model, cfg.actor_critic
@@ -63,7 +67,7 @@ def test_popgym_preset_uses_pr4_sizes() -> None:
 
 @pytest.mark.parametrize("name", ["small-memory", "popgym", "bsuite", "small", "medium-memory"])
 def test_table_2_shared_hyperparameters(name: str) -> None:
-    """Paper Table 2 values shared by every domain (spec §2.1, §3.3-3.11)."""
+    """Paper Table 2 values shared by every domain (official ``configs.yaml``)."""
     cfg = get_preset(name)
     wm, ac = cfg.world_model, cfg.actor_critic
     assert (wm.stoch, wm.classes, wm.unimix) == (32, 32, 0.01)
@@ -77,7 +81,7 @@ def test_table_2_shared_hyperparameters(name: str) -> None:
     assert ac.retnorm_decay == 0.99 and (ac.retnorm_low, ac.retnorm_high) == (5.0, 95.0)
     assert ac.retnorm_max == 1.0
     assert ac.ac_eps == 1e-5
-    if name == "medium-memory":  # spec §2.2 mmaze column
+    if name == "medium-memory":  # official ``configs.yaml`` mmaze column
         assert (wm.dyn_scale, wm.rep_scale) == (0.8, 0.2)
         assert (wm.model_lr, wm.model_clip, wm.model_weight_decay) == (3e-4, 200.0, 1e-2)
         assert (ac.actor_lr, ac.critic_lr, ac.entropy) == (1e-4, 1e-4, 1e-3)
@@ -101,7 +105,8 @@ def test_table_2_shared_hyperparameters(name: str) -> None:
 
 
 def test_bsuite_and_small_presets_follow_the_paper_then_the_official_configs() -> None:
-    """Issue 19: BSuite's output-state policy (§4.1) with configs_backup's train_ratio and MLPs;
+    """Issue 19: BSuite's output-state policy (official code) with configs_backup's train_ratio and
+    MLPs;
     Small's dmc_proprio train_ratio and 5 x 1024 encoder/decoder."""
     bsuite, small = get_preset("bsuite"), get_preset("small")
     assert bsuite.actor_critic.policy_features == "output" and bsuite.train_ratio == 1024
@@ -266,7 +271,11 @@ def test_other_invalid_values_raise_value_error(overrides: dict[str, Any]) -> No
 def test_presets_table_reads_every_preset_and_names_each_source() -> None:
     """Issue 19: the README table has a column per preset, its values are the presets' own, and
     every cell carries a source from the legend (the cpu preset's departures marked ``cpu``)."""
-    from r2i_agent.preset_table import LEGEND, presets_table
+    spec = importlib.util.spec_from_file_location("preset_table", TOOLS / "preset_table.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    LEGEND, presets_table = module.LEGEND, module.presets_table
 
     lines = presets_table().splitlines()
     header = lines[0].split(" | ")

@@ -1,8 +1,8 @@
 """Packaging: a built wheel installs and imports as ``r2i_agent`` only; the editable install too.
 
-Issue 2, item 1: ``envs/`` and ``wrappers/`` are installed as ``r2i_agent.envs`` and
-``r2i_agent.wrappers`` (a setuptools ``package-dir`` mapping), never as the generic top-level
-names ``envs`` / ``wrappers``, and both editable and wheel installs work.
+Issue 2, item 1 and issue 31, item 2: the package is laid out as it is imported. ``envs`` and
+``wrappers`` are folders of ``r2i_agent/`` (no setuptools ``package-dir`` mapping), never the
+generic top-level names ``envs`` / ``wrappers``, and both editable and wheel installs work.
 
 The wheel is built from a copy of the source tree in a temporary folder (so nothing is written
 into the repository while others run tests) and installed with ``--no-deps`` into a fresh venv
@@ -28,7 +28,8 @@ import pytest
 REPO = Path(__file__).resolve().parents[1]
 PYPROJECT = tomllib.loads((REPO / "pyproject.toml").read_text())
 SETUPTOOLS_CFG = PYPROJECT["tool"]["setuptools"]
-PACKAGE_DIR: dict[str, str] = SETUPTOOLS_CFG["package-dir"]
+# Laid out as imported: every package's sources sit at its dotted path under the repository.
+PACKAGE_DIR: dict[str, str] = {"r2i_agent": "r2i_agent"}
 PACKAGES: list[str] = SETUPTOOLS_CFG["packages"]
 IGNORED = shutil.ignore_patterns("__pycache__", "*.pyc", "*.egg-info", ".*")
 
@@ -151,8 +152,8 @@ def wheel(tmp_path_factory: pytest.TempPathFactory) -> Path:
 
 def test_declared_packages_match_the_source_tree() -> None:
     assert set(PACKAGES) == _source_packages(), "[tool.setuptools] packages is out of date"
-    assert PACKAGE_DIR["r2i_agent.envs"] == "envs"
-    assert PACKAGE_DIR["r2i_agent.wrappers"] == "wrappers"
+    assert "package-dir" not in SETUPTOOLS_CFG, "the package folder is its import path"
+    assert not (REPO / "envs").exists() and not (REPO / "wrappers").exists()
 
 
 def test_wheel_contents(wheel: Path) -> None:

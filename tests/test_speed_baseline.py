@@ -37,7 +37,7 @@ def test_installed_head_is_imported_from_its_site_folder(speed: Any, head: dict)
     assert head["commit"] == commit
     site = pathlib.Path(head["site"])
     assert pathlib.Path(head["module_file"]) == site / "r2i_agent" / "__init__.py"
-    # The top-level envs/ and wrappers/ folders are installed inside the copy too.
+    # The envs and wrappers subpackages are installed inside the copy too.
     assert (site / "r2i_agent" / "envs" / "__init__.py").is_file()
     assert (site / "r2i_agent" / "wrappers" / "__init__.py").is_file()
     # Without the site folder a worker imports this checkout (the editable install).

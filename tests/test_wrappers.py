@@ -12,15 +12,14 @@ from gymnasium import spaces
 from gymnasium.wrappers import TimeLimit
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from r2i_agent.envs.bsuite.discounting_chain import DiscountingChain
 from r2i_agent.envs.bsuite.memory_chain import MemoryChain
+from r2i_agent.episodes import EpisodeTracker, StepRecord, VecEpisodeTracker
 from r2i_agent.wrappers import (
     DmEnvToGymnasium,
-    EpisodeTracker,
     FlattenMultiDiscreteAction,
     OneHotObservation,
-    StepRecord,
-    VecEpisodeTracker,
     one_hot_encode,
     one_hot_size,
 )

@@ -1,6 +1,6 @@
 """Memory Maze (memory-maze 1.0.3) on gymnasium 1.x, without the old ``gym`` package.
 
-Ids (``shared/reference/env_specs.md`` §3):
+Ids (memory-maze's ``memory_maze/__init__.py``):
 
 * ``r2i/MemoryMaze-{9x9,11x11,13x13,15x15}-v0``: ``Box(0, 255, (64, 64, 3), uint8)`` images with
   the current target colour painted as a border, exactly memory-maze's own ``MemoryMaze-S-v0``
@@ -34,6 +34,7 @@ import types
 from typing import Any
 
 import numpy as np
+
 from r2i_agent.envs._checks import EdgeGuard
 from r2i_agent.wrappers.dm_env import DmEnvToGymnasium
 

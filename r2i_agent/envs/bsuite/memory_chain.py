@@ -1,7 +1,7 @@
 """BSuite ``MemoryChain`` (``memory_len`` / ``memory_size``) as a ``gymnasium.Env``.
 
 A port of ``bsuite/environments/memory_chain.py`` (bsuite 0.3.6) with the same dynamics, RNG
-stream and rewards; see ``shared/reference/env_specs.md`` §2.2. Differences from the dm_env
+stream and rewards. Differences from the dm_env
 original are the gymnasium surface only: the ``(1, num_bits + 2)`` observation is flattened to
 ``(num_bits + 2,)``, the last step is reported as ``terminated=True`` (bsuite's discount 0), and
 stepping after the end raises instead of auto-resetting.
@@ -16,6 +16,7 @@ from typing import Any
 
 import numpy as np
 from gymnasium import spaces
+
 from r2i_agent.envs.bsuite._base import BsuiteChainEnv
 
 __all__ = ["BsuiteChainEnv", "MemoryChain"]  # BsuiteChainEnv re-exported for old imports

@@ -6,6 +6,7 @@ import math
 
 import numpy as np
 from gymnasium import spaces
+
 from r2i_agent.envs.popgym.deck import (
     FEATURE_SIZES,
     CardEnv,

@@ -1,7 +1,6 @@
 """A generic ``dm_env.Environment`` → ``gymnasium.Env`` converter.
 
-The mapping follows ``shared/reference/env_specs.md`` §3.5 / §4 (the same one as shimmy's
-``dm_env_step2gym_step``):
+The mapping is the one of shimmy's ``dm_env_step2gym_step``:
 
 * specs → spaces: ``DiscreteArray`` → ``Discrete``, ``BoundedArray`` → ``Box`` with its bounds,
   ``Array`` → ``Box`` (±inf for floats, the dtype's range for ints, 0/1 for bools), a mapping of

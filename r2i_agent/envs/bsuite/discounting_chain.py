@@ -1,7 +1,7 @@
 """BSuite ``DiscountingChain`` as a ``gymnasium.Env``.
 
 A port of ``bsuite/environments/discounting_chain.py`` (bsuite 0.3.6) with the same dynamics
-and rewards; see ``shared/reference/env_specs.md`` §2.3. The ``(1, 2)`` observation is
+and rewards. The ``(1, 2)`` observation is
 flattened to ``(2,)``, step 100 is ``terminated=True`` (bsuite's discount 0), and stepping after
 the end raises instead of auto-resetting.
 """
@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import numpy as np
 from gymnasium import spaces
+
 from r2i_agent.envs.bsuite._base import BsuiteChainEnv
 
 EPISODE_LEN = 100

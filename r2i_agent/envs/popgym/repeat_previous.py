@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 from gymnasium import spaces
+
 from r2i_agent.envs.popgym.deck import FEATURE_SIZES, CardEnv, ResetResult, StepResult
 
 

@@ -21,6 +21,7 @@ from typing import Any, ClassVar
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
+
 from r2i_agent.envs._checks import (
     NEVER_RESET,
     InvalidActionError,

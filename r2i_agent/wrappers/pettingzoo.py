@@ -2,7 +2,7 @@
 
 :class:`ParallelEnvToVecEnv` gives every agent of ``possible_agents`` one vector index (one
 shared policy acts for all of them). Unlike SuperSuit's ``pettingzoo_env_to_vec_env_v1``
-(``shared/reference/api_contract.md`` §4) it keeps truncation apart from termination
+(PettingZoo's ``ParallelEnv`` API) it keeps truncation apart from termination
 (``infos[i]["TimeLimit.truncated"] = truncated and not terminated``), adds a per-agent
 ``terminal_observation``, returns bool ``dones`` and supports ``seed()``.
 

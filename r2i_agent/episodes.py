@@ -1,6 +1,6 @@
 """Episode-boundary bookkeeping: env streams → replay records with ``is_first/is_last/is_terminal``.
 
-Record convention (DreamerV3's, ``shared/reference/api_contract.md`` §3.5). Replay step ``t`` of
+Record convention (DreamerV3's ``embodied`` driver and replay). Replay step ``t`` of
 one env stream holds
 
 * ``obs``: the observation ``o_t``;
@@ -147,7 +147,7 @@ class EpisodeTracker:
 
 
 class VecEpisodeTracker:
-    """Bookkeeping for an SB3 ``VecEnv`` (SAME_STEP autoreset, api_contract §3.5).
+    """Bookkeeping for an SB3 ``VecEnv`` (SB3's autoreset inside the step that ends an episode).
 
     For env ``i`` with ``dones[i]`` true, ``new_obs[i]`` is already the next episode's first
     observation and ``infos[i]["terminal_observation"]`` holds the real last one;

@@ -7,6 +7,7 @@ from typing import Any, ClassVar
 
 import gymnasium as gym
 import numpy as np
+
 from r2i_agent.envs._checks import EdgeGuard
 from r2i_agent.envs.rendering import grid_to_rgb
 

@@ -13,6 +13,7 @@ from typing import Any, ClassVar
 import numpy as np
 from gymnasium.envs.classic_control.cartpole import CartPoleEnv
 from gymnasium.spaces import Box
+
 from r2i_agent.envs._checks import EdgeGuard
 
 # Full CartPole state: [x, x_dot, theta, theta_dot].

@@ -19,6 +19,7 @@ from typing import Any, Generic, TypeAlias, TypeVar
 
 import gymnasium as gym
 import numpy as np
+
 from r2i_agent.envs._checks import EdgeGuard
 from r2i_agent.envs.rendering import grid_to_rgb
 
