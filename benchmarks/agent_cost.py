@@ -71,7 +71,8 @@ def verdict(result: dict[str, Any]) -> str:
         f"(units = deter = {equal['units']}), at {equal['ratio_to_s3m']:.2f}x the S3M's seconds "
         "per step, so it is the equal-cost GRU of the long-memory runs.",
         "",
-        "| config | model | units / deter | s per train step (median) | x the S3M's | GFLOP per step |",
+        "| config | model | units / deter | s per train step (median) | x the S3M's "
+        "| GFLOP per step |",
         "|---|---|---|---|---|---|",
     ]
     for r in records:

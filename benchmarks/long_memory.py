@@ -88,8 +88,11 @@ def agents(r2i: dict[str, Any], ppo: dict[str, Any]) -> list[common.AgentSpec]:
         common.AgentSpec("r2i-sized", "r2i", {**r2i, "sequence_model": "s3m", **SIZED}),
         # The GRU of equal cost per full-agent train step on the sized S3M's batch
         # (benchmarks/results/agent_cost: gru-256 at 0.87x the sized S3M's seconds per step).
-        common.AgentSpec("dreamerv3-gru-sized", "r2i",
-                         {**r2i, "sequence_model": "gru", **SIZED, **GRU_EQUAL_COST}),  # fmt: skip
+        common.AgentSpec(
+            "dreamerv3-gru-sized",
+            "r2i",
+            {**r2i, "sequence_model": "gru", **SIZED, **GRU_EQUAL_COST},
+        ),  # fmt: skip
     ]
 
 

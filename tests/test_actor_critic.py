@@ -1,5 +1,6 @@
 """Tests for r2i_agent.actor_critic: lambda-returns, trajectory weights, the percentile return
-EMA and the actor distributions (paper Appendix D; spec §1.7, §3.7-3.10), each against a float64
+EMA and the actor distributions (paper Appendix D; official ``agent.py``, ``jaxutils.py``), each
+against a float64
 numpy reference written here, with fixed seeds."""
 
 from __future__ import annotations
@@ -28,7 +29,7 @@ from r2i_agent.spaces import ActionSpec
 def np_lambda_returns(
     reward: np.ndarray, cont: np.ndarray, value: np.ndarray, gamma: float, lam: float
 ) -> np.ndarray:
-    """Spec §3.8, written as a plain loop: R_H = v_H and, for t = H-1 ... 0,
+    """Official ``agent.py``, written as a plain loop: R_H = v_H and, for t = H-1 ... 0,
     R_t = r_{t+1} + gamma c_{t+1} ((1 - lam) v_{t+1} + lam R_{t+1})."""
     reward, cont, value = (np.asarray(x, np.float64) for x in (reward, cont, value))
     horizon = reward.shape[0] - 1
@@ -55,7 +56,8 @@ def np_sigmoid(x: np.ndarray) -> np.ndarray:
 
 @pytest.mark.parametrize("seed", range(6))
 def test_lambda_returns_match_loop(seed: int) -> None:
-    """Spec §3.8 / paper Appendix D: lambda-returns vs a Python loop, random H, K, gamma, lam,
+    """Official ``agent.py`` / paper Appendix D: lambda-returns vs a Python loop, random H, K,
+    gamma, lam,
     with terminations (c = 0) and soft continues."""
     rng = np.random.default_rng(seed)
     horizon, k = int(rng.integers(1, 20)), int(rng.integers(1, 8))
@@ -75,7 +77,7 @@ def test_lambda_returns_match_loop(seed: int) -> None:
 
 def test_lambda_returns_special_cases() -> None:
     """lam = 0 is the one-step TD target; lam = 1 with c = 1 the discounted reward sum
-    bootstrapped by v_H; c = 0 cuts the bootstrap (spec §3.8)."""
+    bootstrapped by v_H; c = 0 cuts the bootstrap (official ``agent.py``)."""
     rng = np.random.default_rng(10)
     h, k, gamma = 6, 3, 0.9
     reward = rng.normal(size=(h + 1, k)).astype(np.float32)
@@ -92,7 +94,7 @@ def test_lambda_returns_special_cases() -> None:
 
 
 def test_trajectory_weight() -> None:
-    """Spec §1.7 step 6: weight_t = cumprod(gamma c)_t / gamma, so w_0 = c_0 and
+    """Official ``agent.py`` imagination: weight_t = cumprod(gamma c)_t / gamma, so w_0 = c_0 and
     w_t = c_0 prod_{i=1..t} gamma c_i."""
     rng = np.random.default_rng(11)
     cont = (rng.random((16, 5)) > 0.1).astype(np.float32)
@@ -108,7 +110,7 @@ def test_trajectory_weight() -> None:
             ref[t, j] = w
     np.testing.assert_allclose(out, ref, rtol=1e-5, atol=1e-7)
     assert np.all(out[:, 0] == 0.0)
-    # Stop-gradient (spec §3.9-3.10: weighted by sg(weight)).
+    # Stop-gradient (official ``agent.py``: weighted by sg(weight)).
     grad = jax.grad(lambda c: trajectory_weight(c, gamma).sum())(jnp.asarray(cont))
     np.testing.assert_array_equal(grad, 0.0)
 
@@ -117,7 +119,8 @@ def test_trajectory_weight() -> None:
 
 
 def test_return_norm_percentile_ema() -> None:
-    """Spec §3.7: low <- 0.99 low + 0.01 P5(R), high <- 0.99 high + 0.01 P95(R), both from 0
+    """Official ``jaxutils.py``: low <- 0.99 low + 0.01 P5(R), high <- 0.99 high + 0.01 P95(R),
+    both from 0
     without bias correction; scale S = max(1, high - low) with the updated EMA."""
     cfg = ActorCriticConfig()
     rng = np.random.default_rng(12)
@@ -155,7 +158,8 @@ def test_return_norm_percentiles_interpolate() -> None:
 
 
 def test_discrete_policy_matches_numpy() -> None:
-    """Spec §3.6/§3.10: the actor's categorical has 1 % unimix; log pi(a) and entropy of
+    """Official ``nets.py``, ``agent.py``: the actor's categorical has 1 % unimix; log pi(a) and
+    entropy of
     probs = 0.99 softmax + 0.01/A; deterministic = argmax; samples follow probs."""
     spec = ActionSpec("discrete", 5)
     rng = np.random.default_rng(13)
@@ -180,7 +184,8 @@ def test_discrete_policy_matches_numpy() -> None:
 
 
 def test_continuous_policy_matches_numpy() -> None:
-    """Spec §3.6: bounded Normal, mean tanh(mu), std 0.9 sigmoid(s + 2) + 0.1; a = mean + std
+    """Official ``nets.py``: bounded Normal, mean tanh(mu), std 0.9 sigmoid(s + 2) + 0.1; a = mean
+    + std
     * eps, log-density and entropy summed over action dims; deterministic = mean."""
     spec = ActionSpec("continuous", 3, low=(-1.0,) * 3, high=(1.0,) * 3, shape=(3,))
     rng = np.random.default_rng(14)
@@ -199,7 +204,7 @@ def test_continuous_policy_matches_numpy() -> None:
     np.testing.assert_allclose(det.action, mean, rtol=1e-5, atol=1e-6)
     lp = policy_log_prob(spec, jnp.asarray(raw), out.action)
     np.testing.assert_allclose(lp.log_prob, ref_lp, rtol=1e-5, atol=1e-5)
-    # Reparameterised: d a / d mu = (1 - tanh^2) for the sampled action (backprop actor, §3.10).
+    # Reparameterised: d a / d mu = (1 - tanh^2) for the sampled action (agent.py).
     grad = jax.grad(lambda r: policy_sample(spec, r, jax.random.key(2)).action.sum())(
         jnp.asarray(raw)
     )
@@ -208,7 +213,7 @@ def test_continuous_policy_matches_numpy() -> None:
 
 def test_actor_and_critic_heads() -> None:
     """Actor output size (A logits, or 2A for Box); critic twohot logits zero-initialised, so
-    its value is exactly 0 at init (spec §3.6: critic outscale 0)."""
+    its value is exactly 0 at init (official ``nets.py``: critic outscale 0)."""
     cfg = ActorCriticConfig(actor_layers=1, actor_units=8)
     feat = jnp.asarray(np.random.default_rng(15).normal(size=(3, 10)), jnp.float32)
     for spec, size in ((ActionSpec("discrete", 4), 4), (ActionSpec("continuous", 2), 4)):

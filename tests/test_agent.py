@@ -1,6 +1,7 @@
 """Tests for r2i_agent.agent: training on a fixed batch, compile-once, non-finite protection,
-optimisers (spec §3.11), and the actor/critic losses and imagination against float64 numpy
-references (paper Appendix D; spec §1.7, §3.7-3.10).
+optimisers (official ``jaxutils.py``), and the actor/critic losses and imagination against float64
+numpy
+references (paper Appendix D; official ``agent.py``, ``jaxutils.py``).
 
 Compiling a train step takes tens of seconds on a small CPU, so each agent is built and compiled
 once per module (tiny sizes) and every test starts from a fresh ``init`` state.
@@ -176,7 +177,7 @@ def test_train_step_compiles_once(s3m: Setup) -> None:
 
 
 def test_policy_step_compiles_once_and_resets(s3m: Setup) -> None:
-    """Acting (spec §1.5 "Acting"): one compile per ``deterministic`` value; with is_first the
+    """Acting (official ``ssm_nets.py``): one compile per ``deterministic`` value; with is_first the
     carried state is irrelevant (reset to the learned initial state)."""
     agent = s3m.agent
     state = s3m.init(jax.random.key(6))
@@ -246,7 +247,7 @@ def test_acting_params_give_the_plain_parameters_results(
 
 
 def test_nan_batch_leaves_parameters_unchanged(s3m: Setup) -> None:
-    """Issue 3 §7, spec §3.11: a non-finite update is skipped and counted, never applied."""
+    """Issue 3 §7: a non-finite update is skipped and counted, never applied."""
     agent = s3m.agent
     batch = make_batch(agent, 2)
     state = s3m.init(jax.random.key(7))
@@ -386,7 +387,7 @@ def test_train_step_scans_agree() -> None:
     jax.tree.map(np.testing.assert_array_equal, runs["auto"], runs["sequential"])
 
 
-# --------------------------------------------------------------------- optimisers (§3.11)
+# --------------------------------------------------------------------- optimisers (jaxutils.py)
 
 
 def np_adam(grads: list[np.ndarray], lr: float, eps: float) -> list[np.ndarray]:
@@ -433,7 +434,8 @@ def _flat(tree: dict, prefix: str = "") -> dict[str, np.ndarray]:
 
 
 def test_world_model_optimizer_matches_numpy() -> None:
-    """Spec §3.11: clip by global norm -> Adam(eps) -> x(-lr); every SSM parameter name
+    """Official ``jaxutils.py``: clip by global norm -> Adam(eps) -> x(-lr); every SSM parameter
+    name
     (Lambda_re, B, ...) is its own group with its own clip; the rest share one clip."""
     cfg = get_preset("cpu").override(model_lr=1e-3, model_eps=1e-8, model_clip=1.0)
     tx = world_model_optimizer(cfg)
@@ -483,7 +485,8 @@ def _weight_decay_updates() -> dict[str, np.ndarray]:
 
 
 def test_world_model_weight_decay_on_kernels_not_ssm() -> None:
-    """Spec §3.11: decoupled weight decay (after Adam, before -lr) on kernels; never on the
+    """Official ``jaxutils.py``: decoupled weight decay (after Adam, before -lr) on kernels; never
+    on the
     SSM parameter groups."""
     ups = _weight_decay_updates()
     u, p = ups["encoder/Dense_0/kernel"]
@@ -493,14 +496,15 @@ def test_world_model_weight_decay_on_kernels_not_ssm() -> None:
 
 
 def test_world_model_weight_decay_skips_norms_and_biases() -> None:
-    """Spec §3.11: no weight decay on LayerNorm scale/bias, biases, or init_* parameters."""
+    """Official ``jaxutils.py``: no weight decay on LayerNorm scale/bias, biases, or init_*
+    parameters."""
     ups = _weight_decay_updates()
     for name in ("encoder/LayerNorm_0/scale", "encoder/LayerNorm_0/bias", "dynamics/init_deter"):
         np.testing.assert_array_equal(ups[name][0], 0.0, err_msg=name)
 
 
 def test_actor_critic_optimizers_match_numpy(s3m: Setup) -> None:
-    """Spec §3.11 / issue 3 §7: actor and critic use clip(actor_clip / critic_clip) ->
+    """Official ``jaxutils.py`` / issue 3 §7: actor and critic use clip(actor_clip / critic_clip) ->
     Adam(ac_eps) -> -lr, each with its own clip (issue 19: mmaze clips them apart)."""
     ac = s3m.agent.config.actor_critic
     rng = np.random.default_rng(2)
@@ -550,7 +554,7 @@ def np_twohot(value: np.ndarray) -> np.ndarray:
 
 
 def np_features(states: dict, kind: str) -> np.ndarray:
-    """Spec §1.6 layout: z flattened, h, x as [Re, Im] interleaved, layer-major."""
+    """Official ``actor.inputs``: z flattened, h, x as [Re, Im] interleaved, layer-major."""
     z = np.asarray(states["stoch"]).reshape((*states["stoch"].shape[:-2], -1))
     h = np.asarray(states["deter"])
     x = np.asarray(states["hidden"])
@@ -599,7 +603,8 @@ def imagined(s3m: Setup) -> dict[str, Any]:
 
 
 def test_imagination_alignment(s3m: Setup, imagined: dict) -> None:
-    """Spec §1.7: H + 1 states from the start state, a_t ~ pi(s_t) and s_{t+1} = img_step(s_t,
+    """Official ``agent.py`` imagination: H + 1 states from the start state, a_t ~ pi(s_t) and
+    s_{t+1} = img_step(s_t,
     a_t) in one-step SSM mode (deterministic parts h, x, prior logits checked)."""
     agent, traj, start, n = s3m.agent, imagined["traj"], imagined["start"], imagined["n"]
     wm_params = imagined["state"].wm_params
@@ -625,7 +630,7 @@ def test_imagination_alignment(s3m: Setup, imagined: dict) -> None:
 
 
 def test_actor_loss_matches_numpy(s3m: Setup, imagined: dict) -> None:
-    """Paper Appendix D, spec §1.7 and §3.7-3.10, discrete actions: rewards and values are
+    """Paper Appendix D, official ``agent.py``, discrete actions: rewards and values are
     twohot means, cont_0 = 1 - is_terminal(start) and cont_t = mode of the continue head,
     lambda-returns from the online critic, weights cumprod(gamma c)/gamma, scale max(1, EMA of
     P95 - P5), loss = -mean(w (log pi(a) sg(R - v) / S + 3e-4 H[pi]))."""
@@ -683,7 +688,8 @@ def test_actor_loss_matches_numpy(s3m: Setup, imagined: dict) -> None:
 
 
 def test_critic_loss_matches_numpy(s3m: Setup, imagined: dict) -> None:
-    """Spec §3.9: mean_t w_t [-log p(twohot(sg R_t)) - 1.0 log p(twohot(mean of slow critic))]."""
+    """Official ``agent.py``: mean_t w_t [-log p(twohot(sg R_t)) - 1.0 log p(twohot(mean of slow
+    critic))]."""
     agent = s3m.agent
     state = imagined["state"]
     rng = np.random.default_rng(11)
@@ -701,7 +707,8 @@ def test_critic_loss_matches_numpy(s3m: Setup, imagined: dict) -> None:
 
 
 def test_slow_critic_ema(s3m: Setup) -> None:
-    """Spec §3.9: slow <- 0.98 slow + 0.02 online after every update, starting as a copy."""
+    """Official ``agent.py``: slow <- 0.98 slow + 0.02 online after every update, starting as a
+    copy."""
     agent = s3m.agent
     state = s3m.init(jax.random.key(12))
     jax.tree.map(np.testing.assert_array_equal, state.slow_critic_params, state.critic_params)

@@ -1,4 +1,4 @@
-"""The SB3 face (``r2i_agent.algorithm.R2I``): api_contract §6 acceptance tests 2-11 and more.
+"""The SB3 face (``r2i_agent.algorithm.R2I``): SB3's ``BaseAlgorithm`` surface.
 
 JAX compiles each new (config, spaces, n_envs) once per process and that takes tens of seconds
 on a CPU, so every model here uses the same tiny config (``TINY``) and, where the test allows,
@@ -831,7 +831,7 @@ def test_n_envs_from_an_env_id() -> None:
 
 class ConcatLikeVecEnv(DummyVecEnv):
     """What SuperSuit's ``concat_vec_envs_v1(..., base_class="stable_baselines3")`` gives with
-    ``num_cpus=0`` (api_contract §4): no ``seed``, ``get_attr`` or ``env_is_wrapped``, uint8
+    ``num_cpus=0``: no ``seed``, ``get_attr`` or ``env_is_wrapped``, uint8
     ``dones`` and no ``TimeLimit.truncated`` in the infos."""
 
     def seed(self, seed: int | None = None) -> Any:

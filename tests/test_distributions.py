@@ -1,4 +1,4 @@
-"""Tests for r2i_agent.distributions (spec §3.1-3.4, §3.6; paper §3.1 Eq. 1-4).
+"""Tests for r2i_agent.distributions (official ``jaxutils.py``, ``nets.py``; paper §3.1 Eq. 1-4).
 
 Every numerical check compares with a float64 numpy reference written here, never with the
 code's own helpers, and uses fixed seeds.
@@ -31,7 +31,8 @@ def np_bins(n: int = 255, low: float = -20.0, high: float = 20.0) -> np.ndarray:
 
 
 def np_twohot(value: np.ndarray, bins: np.ndarray) -> np.ndarray:
-    """Linear interpolation of symlog(value) between its two neighbouring bins (spec §3.2)."""
+    """Linear interpolation of symlog(value) between its two neighbouring bins (official
+    ``jaxutils.py``)."""
     y = np.clip(np_symlog(value), bins[0], bins[-1])
     step = bins[1] - bins[0]
     out = np.zeros((*y.shape, len(bins)))
@@ -57,11 +58,12 @@ def np_sigmoid(x: np.ndarray) -> np.ndarray:
     return 1.0 / (1.0 + np.exp(-np.asarray(x, np.float64)))
 
 
-# ------------------------------------------------------------------------- symlog (§3.1)
+# ------------------------------------------------------------------------- symlog (jaxutils.py)
 
 
 def test_symlog_symexp_values() -> None:
-    """Spec §3.1: symlog(x) = sign(x) log(1 + |x|), symexp its inverse; known values."""
+    """Official ``jaxutils.py``: symlog(x) = sign(x) log(1 + |x|), symexp its inverse; known
+    values."""
     x = np.array([0.0, np.e - 1.0, -(np.e - 1.0), np.e**2 - 1.0, 1.0, -1.0], np.float32)
     np.testing.assert_allclose(
         np.asarray(dists.symlog(jnp.asarray(x))), [0, 1, -1, 2, np.log(2), -np.log(2)], rtol=1e-6
@@ -73,7 +75,8 @@ def test_symlog_symexp_values() -> None:
 
 
 def test_symlog_matches_numpy_and_round_trips() -> None:
-    """Spec §3.1: symlog/symexp vs float64 numpy, and symexp(symlog(x)) = x over 12 decades."""
+    """Official ``jaxutils.py``: symlog/symexp vs float64 numpy, and symexp(symlog(x)) = x over 12
+    decades."""
     rng = np.random.default_rng(0)
     x = (rng.choice([-1.0, 1.0], 2000) * 10.0 ** rng.uniform(-6, 6, 2000)).astype(np.float32)
     x[:3] = [0.0, 1e-30, -1e-30]
@@ -87,11 +90,11 @@ def test_symlog_matches_numpy_and_round_trips() -> None:
     )
 
 
-# ------------------------------------------------------------------------ twohot (§3.2)
+# ------------------------------------------------------------------------ twohot (jaxutils.py)
 
 
 def test_twohot_bins_linear_in_symlog_space() -> None:
-    """Spec §3.2: 255 bins linearly spaced in symlog space over [-20, 20]."""
+    """Official ``jaxutils.py``: 255 bins linearly spaced in symlog space over [-20, 20]."""
     bins = np.asarray(dists.twohot_bins())
     assert bins.shape == (255,) and bins.dtype == np.float32
     np.testing.assert_allclose(bins, np_bins(), atol=2e-6)
@@ -110,7 +113,8 @@ def _twohot_values(rng: np.random.Generator) -> np.ndarray:
 
 
 def test_twohot_encode_matches_numpy() -> None:
-    """Spec §3.2: twohot weights of symlog(y) on the two neighbouring bins, clipped at the ends."""
+    """Official ``jaxutils.py``: twohot weights of symlog(y) on the two neighbouring bins, clipped
+    at the ends."""
     values = _twohot_values(np.random.default_rng(1))
     bins = dists.twohot_bins()
     enc = np.asarray(dists.twohot_encode(jnp.asarray(values), bins))
@@ -129,7 +133,8 @@ def test_twohot_encode_matches_numpy() -> None:
 
 
 def test_twohot_decode_round_trip() -> None:
-    """Spec §3.2: symexp(sum_i w_i b_i) recovers any value inside [symexp(-20), symexp(20)] to
+    """Official ``jaxutils.py``: symexp(sum_i w_i b_i) recovers any value inside [symexp(-20),
+    symexp(20)] to
     float32 precision; values outside decode to the clipped edge. twohot_mean of log(weights)
     (softmax(log w) = w) decodes the same way."""
     rng = np.random.default_rng(2)
@@ -150,7 +155,8 @@ def test_twohot_decode_round_trip() -> None:
 
 
 def test_twohot_nll_and_mean_match_numpy() -> None:
-    """Spec §3.2: loss = -sum twohot(symlog y) * log_softmax(logits); mean symexp(E_p[bin])."""
+    """Official ``jaxutils.py``: loss = -sum twohot(symlog y) * log_softmax(logits); mean
+    symexp(E_p[bin])."""
     rng = np.random.default_rng(3)
     logits = (3.0 * rng.normal(size=(6, 5, 255))).astype(np.float32)
     target = (rng.normal(size=(6, 5)) * 10.0 ** rng.uniform(-2, 4, (6, 5))).astype(np.float32)
@@ -164,12 +170,13 @@ def test_twohot_nll_and_mean_match_numpy() -> None:
     np.testing.assert_allclose(mean, ref_mean, rtol=1e-4, atol=1e-5)
 
 
-# ------------------------------------------------------------------ categoricals (§3.3)
+# ------------------------------------------------------------------ categoricals (nets.py)
 
 
 @pytest.mark.parametrize("classes", [4, 32])
 def test_unimix_probabilities(classes: int) -> None:
-    """Spec §3.3: probs = 0.99 softmax(logits) + 0.01 / K; unimix 0 is a plain log-softmax."""
+    """Official ``nets.py``: probs = 0.99 softmax(logits) + 0.01 / K; unimix 0 is a plain
+    log-softmax."""
     rng = np.random.default_rng(4)
     logits = (5.0 * rng.normal(size=(7, 3, classes))).astype(np.float32)
     logits[0, 0, 0] = 1e4  # saturated row: still every class >= 0.01 / K
@@ -183,7 +190,7 @@ def test_unimix_probabilities(classes: int) -> None:
 
 
 def test_straight_through_forward_is_onehot_sample() -> None:
-    """Spec §3.3: the forward value of onehot + p - sg(p) is a one-hot sample from p."""
+    """Official ``nets.py``: the forward value of onehot + p - sg(p) is a one-hot sample from p."""
     rng = np.random.default_rng(5)
     logits = rng.normal(size=(5,)).astype(np.float32)
     batch = np.broadcast_to(logits, (40000, 5))
@@ -223,7 +230,8 @@ def test_sample_index_frequencies_match_float64_softmax(classes: int) -> None:
 
 @pytest.mark.parametrize("unimix", [0.0, 0.01])
 def test_straight_through_gradient_is_softmax_gradient(unimix: float) -> None:
-    """Spec §3.3: d/dlogits sum(w * sample) = d/dlogits sum(w * probs) (straight-through).
+    """Official ``nets.py``: d/dlogits sum(w * sample) = d/dlogits sum(w * probs)
+    (straight-through).
 
     With unimix probs = 0.99 softmax + 0.01/K, the gradient is 0.99 p (w - <p, w>)."""
     rng = np.random.default_rng(6)
@@ -242,7 +250,7 @@ def test_straight_through_gradient_is_softmax_gradient(unimix: float) -> None:
 
 
 def test_categorical_kl_summed_over_latents() -> None:
-    """Spec §3.4: KL(q || p) of independent categoricals, summed over the S latents."""
+    """Official ``nets.py``: KL(q || p) of independent categoricals, summed over the S latents."""
     rng = np.random.default_rng(7)
     lhs = (2.0 * rng.normal(size=(4, 3, 8, 5))).astype(np.float32)
     rhs = (2.0 * rng.normal(size=(4, 3, 8, 5))).astype(np.float32)
@@ -257,7 +265,7 @@ def test_categorical_kl_summed_over_latents() -> None:
 
 
 def test_categorical_entropy_and_log_prob() -> None:
-    """Spec §3.3/§3.10: entropy -sum p log p per categorical; log p(onehot)."""
+    """Official ``nets.py``, ``agent.py``: entropy -sum p log p per categorical; log p(onehot)."""
     rng = np.random.default_rng(8)
     logits = (2.0 * rng.normal(size=(6, 7))).astype(np.float32)
     lp = np_log_softmax(logits)
@@ -269,11 +277,11 @@ def test_categorical_entropy_and_log_prob() -> None:
     np.testing.assert_allclose(logp, lp[np.arange(6), idx], rtol=1e-5, atol=1e-6)
 
 
-# ---------------------------------------------------------------- bounded Normal (§3.6)
+# ---------------------------------------------------------------- bounded Normal (nets.py)
 
 
 def test_bounded_normal_params() -> None:
-    """Spec §3.6: mean tanh(mu) in [-1, 1], std 0.9 sigmoid(s + 2) + 0.1 in [0.1, 1]."""
+    """Official ``nets.py``: mean tanh(mu) in [-1, 1], std 0.9 sigmoid(s + 2) + 0.1 in [0.1, 1]."""
     rng = np.random.default_rng(9)
     mu = np.concatenate([3 * rng.normal(size=50), [-100.0, 100.0]]).astype(np.float32)
     s = np.concatenate([3 * rng.normal(size=50), [-100.0, 100.0]]).astype(np.float32)
@@ -286,7 +294,7 @@ def test_bounded_normal_params() -> None:
 
 
 def test_normal_log_prob_and_entropy() -> None:
-    """Diagonal Normal log-density and entropy, summed over the last axis (spec §3.10)."""
+    """Diagonal Normal log-density and entropy, summed over the last axis."""
     rng = np.random.default_rng(10)
     x, mean = rng.normal(size=(2, 5, 3)).astype(np.float32)
     std = rng.uniform(0.1, 1.0, (5, 3)).astype(np.float32)

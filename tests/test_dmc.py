@@ -135,9 +135,8 @@ def test_env_checkers():
 
 
 def test_r2i_routes_shimmy_ids_through_dreamer_preprocessing(smoke_kwargs):
-    from r2i_agent.wrappers.dmc import preprocessed_id
-
     from r2i_agent import R2I
+    from r2i_agent.wrappers.dmc import preprocessed_id
 
     assert preprocessed_id("dm_control/cartpole-swingup-v0") == "r2i/dmc-cartpole-swingup-v0"
     assert preprocessed_id("dm_control/humanoid-run-v0") == "dm_control/humanoid-run-v0"
@@ -163,7 +162,7 @@ def test_r2i_learns_on_shimmy_env_with_dict_obs(smoke_kwargs):
 @pytest.mark.slow
 @pytest.mark.learning
 def test_r2i_cartpole_swingup_beats_random():
-    """Random actions return about 13 (env_specs §4). Budget: 7.5k agent steps (15k env steps).
+    """Random actions return about 13 (measured). Budget: 7.5k agent steps (15k env steps).
 
     Measured (benchmarks/README.md, DMC): 75.6 after 2.5k and 155.4 after 5k agent steps;
     this test took 22 minutes on the shared 2-core CPU.

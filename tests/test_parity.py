@@ -1,7 +1,8 @@
 """Parameter-count parity with the official R2I agent (issue 19, item 2).
 
 ``official_counts`` derives each component's size from the architecture as the official code
-(chandar-lab/Recall2Imagine @ 9db5bfa; spec §1.5, §3.6) builds it: Linear + LayerNorm blocks
+(chandar-lab/Recall2Imagine @ 9db5bfa; official ``ssm_nets.py``, ``nets.py``) builds it: Linear +
+LayerNorm blocks
 without bias, the S5 layer's Λ, B̃, C̃, D and Δ, the GLU and post-norm, the stats layers, the
 heads reading (z, h), the encoder/decoder MLPs and CNNs. It is checked against the official
 code's counts at width256, measured by building that code (the constants below), and then

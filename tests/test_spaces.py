@@ -1,5 +1,5 @@
 """Tests for r2i_agent.spaces: observation/action specs, errors for unsupported spaces, and the
-env <-> core action conversions (spec §2.2 "POPGym env wrapper": MultiDiscrete actions are
+env <-> core action conversions (the official POPGym env wrapper: MultiDiscrete actions are
 flattened to one Discrete of size prod(nvec); Box actions live in [-1, 1] in the core)."""
 
 from __future__ import annotations
@@ -114,7 +114,7 @@ def test_multidiscrete_obs_with_nonzero_start_is_rejected() -> None:
 
 
 def test_action_specs() -> None:
-    """Discrete; MultiDiscrete flattened to prod(nvec) (spec §2.2); bounded Box."""
+    """Discrete; MultiDiscrete flattened to prod(nvec) (official ``configs.yaml``); bounded Box."""
     assert action_spec(spaces.Discrete(4)) == ActionSpec("discrete", 4)
     spec = action_spec(spaces.MultiDiscrete([[2, 3], [4, 1]]))
     assert spec.discrete and spec.size == 24 and spec.nvec == (2, 3, 4, 1) and spec.shape == (2, 2)
@@ -155,7 +155,8 @@ def test_multidiscrete_action_with_nonzero_start() -> None:
 
 
 def test_multidiscrete_action_ravel_unravel_round_trip() -> None:
-    """Core index <-> MultiDiscrete action, row-major over the flattened nvec (spec §2.2)."""
+    """Core index <-> MultiDiscrete action, row-major over the flattened nvec (official
+    ``configs.yaml``)."""
     space = spaces.MultiDiscrete([[2, 3], [4, 2]])
     spec = action_spec(space)
     index = np.arange(spec.size)

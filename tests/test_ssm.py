@@ -237,7 +237,8 @@ def test_reference_adjoint_matches_fd():
 
 
 def test_reset_alignment_and_jit():
-    """A reset at t=5 restarts step 5 from x_init (not step 4: spec §1.4 pitfall 1)."""
+    """A reset at t=5 restarts step 5 from x_init (not step 4: official ``ssm/common.py`` pitfall
+    1)."""
     P, T = 2, 9
     a = jnp.full((P,), 0.5 + 0.0j, jnp.complex64)
     bu = jnp.ones((T, P), jnp.complex64)

@@ -1,5 +1,6 @@
-"""Tests for r2i_agent.world_model and r2i_agent.sequence (paper §3.1 Eq. 1-4; spec §1.5-1.6,
-§3.4-3.5).
+"""Tests for r2i_agent.world_model and r2i_agent.sequence (paper §3.1 Eq. 1-4; official
+``ssm_nets.py``, ``actor.inputs``,
+``nets.py``, ``agent.py``).
 
 * Parallel observe == stepping the acting path (``obs_step``) through the same sequence with the
   same resets, for the S3M (random mid-sequence ``is_first``, non-zero learned initial state) and
@@ -9,7 +10,7 @@
   not masked at ``is_first``) to prove that the comparison would catch those defects.
 * The world-model loss against a float64 numpy recomputation of Eq. 4 from the network outputs,
   free bits max(1, KL) in constructed regimes, and the exact set of loss terms.
-* Policy/critic features (spec §1.6).
+* Policy/critic features (official ``actor.inputs``).
 """
 
 from __future__ import annotations
@@ -216,7 +217,7 @@ def _max_err(a: dict[str, np.ndarray], b: dict[str, np.ndarray], key: str) -> fl
 def test_parallel_observe_equals_stepped_acting_path(
     model_name: str, request: pytest.FixtureRequest
 ) -> None:
-    """Issue 3 "world model" test; spec §1.5 (pitfalls 1 and 3), §4: the sequence pass used for
+    """Issue 3 "world model" test; official ``ssm_nets.py``: the sequence pass used for
     training equals the one-step acting path with resets, for h_t, x_t (all layers), prior and
     posterior logits, with mid-sequence resets and a non-zero learned initial state."""
     model: Model = request.getfixturevalue(model_name)
@@ -247,7 +248,7 @@ def test_parallel_observe_equals_stepped_acting_path(
 
 
 def test_reset_makes_history_irrelevant(s3m: Model) -> None:
-    """Spec §1.5 (initial state): after is_first[t] the outputs from t on do not depend on the
+    """Official ``ssm_nets.py``: after is_first[t] the outputs from t on do not depend on the
     carried state or on anything before t."""
     seq = _sequence(s3m, seed=4)
     par, post_stoch = _parallel(s3m, seq)
@@ -265,7 +266,8 @@ def test_reset_makes_history_irrelevant(s3m: Model) -> None:
 
 
 def test_initial_state(s3m: Model) -> None:
-    """Spec §1.5: deter0 = tanh(w), stoch0 = prior mode at deter0 (one-hot), hidden0 = w_re + i
+    """Official ``ssm_nets.py``: deter0 = tanh(w), stoch0 = prior mode at deter0 (one-hot), hidden0
+    = w_re + i
     w_im, broadcast over the batch."""
     init = s3m.initial(s3m.params)
     dyn = s3m.params["params"]["dynamics"]
@@ -331,7 +333,8 @@ def np_twohot(value: np.ndarray, n: int = 255) -> np.ndarray:
 
 
 def np_world_model_terms(model: Model, params: Any, batch: dict, key: jax.Array) -> dict:
-    """Eq. 4 / spec §3.4-3.5 in float64 numpy from the network outputs (posterior, prior, decoder,
+    """Eq. 4 / official ``nets.py``, ``agent.py`` in float64 numpy from the network outputs
+    (posterior, prior, decoder,
     reward and continue logits): per-(B, T) terms."""
     embed = model.encode(params, {"obs": batch["obs"]})
     prev = np.zeros((B, T, N_ACT), np.float32)
@@ -359,7 +362,8 @@ def np_world_model_terms(model: Model, params: Any, batch: dict, key: jax.Array)
 
 @pytest.mark.parametrize("regime", ["init", "uniform", "sharp"])
 def test_world_model_loss_matches_numpy(s3m: Model, regime: str) -> None:
-    """Paper Eq. 4, spec §3.4-3.5: loss = mean_{B,T}[symlog-MSE (summed) + twohot reward NLL +
+    """Paper Eq. 4, official ``nets.py``, ``agent.py``: loss = mean_{B,T}[symlog-MSE (summed) +
+    twohot reward NLL +
     Bernoulli(1 - is_terminal) NLL + 0.5 max(1, KL_dyn) + 0.1 max(1, KL_rep)], checked term by
     term in float64. Regimes: "uniform" (KL = 0 everywhere, so dyn = rep = free_nats = 1),
     "sharp" (KL > 1 everywhere, so dyn = KL) and "init" (mixed)."""
@@ -406,7 +410,8 @@ def test_world_model_loss_matches_numpy(s3m: Model, regime: str) -> None:
 
 
 def test_free_bits_gradients(s3m: Model) -> None:
-    """Spec §3.4: rep = KL(q || sg(p)) sends no gradient to the prior head, dyn = KL(sg(q) || p)
+    """Official ``nets.py``: rep = KL(q || sg(p)) sends no gradient to the prior head, dyn =
+    KL(sg(q) || p)
     trains it; below 1 nat (free bits, max(1, KL)) neither term has any gradient."""
     batch = _batch(seed=8)
     key = jax.random.key(12)
@@ -435,7 +440,8 @@ def tree_norm(tree: Any) -> jax.Array:
 
 
 def test_dict_observation_loss_terms() -> None:
-    """Spec §3.5 with a Dict observation: one decoder term per key; Discrete/MultiDiscrete
+    """Official ``agent.py`` with a Dict observation: one decoder term per key;
+    Discrete/MultiDiscrete
     targets are one-hot vectors, symlogged like the vectors (0 or log 2) as in the official code
     (issue 19; ``symlog_onehot``), with the squared error summed."""
     space = spaces.Dict(
@@ -477,11 +483,12 @@ def test_dict_observation_loss_terms() -> None:
     assert np.isfinite(float(loss))
 
 
-# ---------------------------------------------------------------------- features (§1.6)
+# ---------------------------------------------------------------------- features (actor.inputs)
 
 
 def test_policy_features_layout() -> None:
-    """Spec §1.6: "output" = (z, h), "hidden" = (z, x), "full" = (z, h, x); z flattened, x as
+    """Official ``actor.inputs``: "output" = (z, h), "hidden" = (z, x), "full" = (z, h, x); z
+    flattened, x as
     [Re, Im] interleaved per state, layer-major. A GRU state (no x) falls back to (z, h)."""
     rng = np.random.default_rng(10)
     stoch = np.eye(K, dtype=np.float32)[rng.integers(0, K, (2, 3, S))]
@@ -525,7 +532,8 @@ def test_features_of_model_states(s3m: Model) -> None:
 
 def test_head_features_full_feeds_the_ssm_states_to_the_heads() -> None:
     """``head_features="full"``: decoder, reward and continue heads read (z, h, x), i.e. their
-    first kernels take S*K + D + 2*L*P inputs; the default "output" takes S*K + D (spec §3.5)."""
+    first kernels take S*K + D + 2*L*P inputs; the default "output" takes S*K + D (official
+    ``agent.py``)."""
     dummy = {"obs": np.zeros((1, 2, OBS), np.float32)}
     act, first = jnp.zeros((1, 2), jnp.int32), jnp.ones((1, 2), bool)
     space, actions = spaces.Box(-1.0, 1.0, (OBS,), np.float32), spaces.Discrete(N_ACT)

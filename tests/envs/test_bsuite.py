@@ -1,4 +1,4 @@
-"""Parity of the BSuite ports with bsuite 0.3.6's own dm_env classes (env_specs.md §2)."""
+"""Parity of the BSuite ports with bsuite 0.3.6's own dm_env classes."""
 
 from __future__ import annotations
 
@@ -7,6 +7,7 @@ import warnings
 import gymnasium as gym
 import numpy as np
 import pytest
+
 import r2i_agent.envs  # noqa: F401  (registers the r2i/ ids)
 from r2i_agent.envs.bsuite.discounting_chain import DiscountingChain
 from r2i_agent.envs.bsuite.memory_chain import MemoryChain
@@ -107,7 +108,7 @@ def test_discounting_chain_matches_bsuite() -> None:
 
 
 def test_memory_chain_trace_length_3() -> None:
-    """env_specs §2.2: reset [1,0,1], s1 [1,0,1], s2 [.667,0,0], s3 [.333,0,0], s4 LAST."""
+    """bsuite's MemoryChain: reset [1,0,1], s1 [1,0,1], s2 [.667,0,0], s3 [.333,0,0], s4 LAST."""
     env = MemoryChain(3, seed=0)
     obs, _ = env.reset(seed=0)
     np.testing.assert_allclose(obs, [1, 0, 1])
@@ -155,7 +156,8 @@ def test_golden_memory_size_2() -> None:
 
 
 def test_shimmy_style_reset_seed_is_one_episode_ahead() -> None:
-    """Documents the seeding choice against shimmy 2.0.1's ``reset(seed=s)`` (env_specs §2.1).
+    """Documents the seeding choice against shimmy 2.0.1's ``reset(seed=s)`` (bsuite through
+    shimmy).
 
     shimmy swaps in ``RandomState(s)`` and resets, skipping bsuite's ``__init__`` draw, so its
     episode k + 1 is our episode k. Emulated here so that no dm_control import is needed.

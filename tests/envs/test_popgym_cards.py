@@ -10,6 +10,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
+
 from r2i_agent.envs.popgym.autoencode import Autoencode
 from r2i_agent.envs.popgym.concentration import Concentration
 from r2i_agent.envs.popgym.count_recall import CountRecall
@@ -206,7 +207,7 @@ def test_deck_layout_matches_popgym() -> None:
         assert len(ours) == len(ref)
 
 
-# reset(seed=0) then action 0 five times (env_specs §1.4; rewards printed to 5 decimals).
+# reset(seed=0) then action 0 five times (popgym 1.0.7; rewards printed to 5 decimals).
 GOLDEN: dict[str, tuple[Any, list[tuple[Any, float]]]] = {
     "RepeatPrevious": (3, [(3, 0), (1, 0), (1, 0), (1, -0.02083), (2, -0.02083)]),
     "RepeatFirst": (3, [(3, -0.01961), (1, -0.01961), (1, -0.01961), (1, -0.01961), (2, -0.01961)]),
