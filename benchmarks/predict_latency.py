@@ -105,10 +105,12 @@ def profile(setting: str, model_name: str, n_envs: int, calls: int) -> dict[str,
     import jax.numpy as jnp
     import numpy as np
 
+    from r2i_agent import acting
+
     model, obs, state = build({"setting": setting, "model": model_name, "n_envs": n_envs})
     agent = model._agent
     params = model.learner.acting_params()
-    obs_core, _, _ = model._batch_observation(obs)
+    obs_core, _, _ = acting.batch_observation(model.observation_space, agent, obs)
     carry = dict(zip(model._state_keys, state))
     args = jax.device_put((params, carry, obs_core, np.zeros(n_envs, bool), jax.random.key(0)))
     compiled = agent.policy_step.lower(*args, deterministic=False).compile()

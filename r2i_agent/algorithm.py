@@ -5,16 +5,14 @@ SB3 owns the env wrapping, callbacks, logger, progress bar and the zip format; t
 numbers. The face converts between the two:
 
 * construction: an env id, bundled short name, gymnasium env or SB3 ``VecEnv``, a preset and
-  any :class:`~r2i_agent.config.R2IConfig` field as a keyword (env resolution and wrapping,
-  the policy aliases, the preset and the device: :mod:`r2i_agent.construction`);
-* ``learn``: SB3's callback protocol and logger keys around ``Learner.env_step`` /
-  ``Learner.train``;
+  any :class:`~r2i_agent.config.R2IConfig` field as a keyword: the policy aliases
+  (:mod:`r2i_agent.policies`), the env and its wrapping (:mod:`r2i_agent.environment`), and
+  the config, agent and learner (:mod:`r2i_agent.build`);
+* ``learn``: the learner's one loop (:meth:`r2i_agent.train.Learner.learn`), with SB3's
+  callback protocol, counters and logger keys at its hooks (:mod:`r2i_agent.learn_hooks`);
 * ``predict``: recurrent, with the carry returned to the caller as a tuple of numpy arrays;
-* ``save`` / ``load``: SB3's zip, with every JAX pytree (parameters, optimiser states,
-  return-normaliser statistics, PRNG key, step counters) stored as flat name -> tensor dicts
-  that ``torch.load(member, weights_only=True)`` reads without any JAX code; the ``data``
-  member is read by :mod:`r2i_agent.safe_pickle`, so loading runs no code from the file
-  (:mod:`r2i_agent.persistence`, which documents the file format).
+* ``save`` / ``load``: SB3's zip holding no pickle, every JAX pytree as flat name -> tensor
+  dicts (:mod:`r2i_agent.model_file` documents the format and reads it safely).
 
 Everything SB3 tooling reads (``num_timesteps``, ``ep_info_buffer``, ``get_env``,
 ``replay_buffer``, ``logger``, ``dump_logs``...) behaves as it does for SB3's own algorithms.
@@ -22,9 +20,11 @@ Everything SB3 tooling reads (``num_timesteps``, ``ep_info_buffer``, ``get_env``
 
 from __future__ import annotations
 
-import contextlib
+import io
 import os
-from collections.abc import Mapping
+import pathlib
+import warnings
+from collections.abc import Iterable
 from typing import Any, ClassVar, TypeVar
 
 import jax
@@ -33,57 +33,39 @@ import numpy as np
 import torch as th
 from gymnasium import spaces
 from stable_baselines3.common.base_class import BaseAlgorithm
-from stable_baselines3.common.preprocessing import maybe_transpose
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
-from stable_baselines3.common.utils import is_vectorized_observation
 from stable_baselines3.common.utils import set_random_seed as sb3_set_random_seed
 
-from r2i_agent import budget, distributed
+from r2i_agent import acting, budget, build, distributed, model_file
 from r2i_agent.agent import TrainState, split_key
-from r2i_agent.checks import carry_from_state, check_observations, episode_starts
+from r2i_agent.build import cpu_preset_note as cpu_preset_note  # re-exported
+from r2i_agent.build import default_preset
 from r2i_agent.config import R2IConfig
-from r2i_agent.construction import (
+from r2i_agent.environment import make_venv, wrap_env
+from r2i_agent.interrupt import DeferredInterrupt, close_progress_bars
+from r2i_agent.learn_hooks import SB3Hooks, dump_logs, record_train
+from r2i_agent.model_file import PARAM_GROUPS as PARAM_GROUPS  # re-exported
+from r2i_agent.model_file import SAVE_FORMAT, ParameterGroup
+from r2i_agent.policies import (
+    POLICY_ALIASES,
     CnnPolicy,
-    ConstructionMixin,
     MlpPolicy,
     MultiInputPolicy,
     R2IPolicy,
-    _check_device_request,
-    _check_face_arguments,
-    _FaceLearner,
-    _is_int,
-    default_preset,
+    resolve_policy,
+    split_policy_env,
 )
-from r2i_agent.construction import cpu_preset_note as cpu_preset_note  # re-exported
-from r2i_agent.file_format import from_tensor as from_tensor  # re-exported
-from r2i_agent.file_format import to_tensor as to_tensor  # re-exported
-from r2i_agent.file_format import tree_from_state_dict as tree_from_state_dict  # re-exported
-from r2i_agent.file_format import tree_state_dict as tree_state_dict  # re-exported
-from r2i_agent.interrupt import DeferredInterrupt, close_progress_bars
-from r2i_agent.loops import LoopMixin
-from r2i_agent.loops import train_log_key as train_log_key  # re-exported
-from r2i_agent.persistence import PARAM_GROUPS as PARAM_GROUPS  # re-exported
-from r2i_agent.persistence import SAVE_FORMAT, PersistenceMixin
 from r2i_agent.replay import SequenceReplay
 from r2i_agent.spaces import to_env_action
-from r2i_agent.train import Learner, obs_to_dict
+from r2i_agent.train import Learner
 from r2i_agent.workers import resolve_overlap
 
-__all__ = [
-    "R2I",
-    "CnnPolicy",
-    "MlpPolicy",
-    "MultiInputPolicy",
-    "R2IPolicy",
-    "default_preset",
-]
+__all__ = ["R2I", "CnnPolicy", "MlpPolicy", "MultiInputPolicy", "R2IPolicy", "default_preset"]
 
 SelfR2I = TypeVar("SelfR2I", bound="R2I")
 
-# --------------------------------------------------------------------------- the algorithm
 
-
-class R2I(ConstructionMixin, PersistenceMixin, LoopMixin, BaseAlgorithm):
+class R2I(BaseAlgorithm):
     """R2I, "Recall to Imagine" (Samsami et al., "Mastering Memory Tasks with World Models",
     ICLR 2024, https://arxiv.org/abs/2403.04253): DreamerV3 with a world model built on
     S5-style state-space models (S3M), for tasks that need long memory.
@@ -149,11 +131,9 @@ class R2I(ConstructionMixin, PersistenceMixin, LoopMixin, BaseAlgorithm):
     :raises ValueError: for an unknown env name or preset, or an invalid value.
     """
 
-    policy_aliases: ClassVar[dict[str, type]] = {  # type: ignore[assignment]
-        "MlpPolicy": MlpPolicy,
-        "CnnPolicy": CnnPolicy,
-        "MultiInputPolicy": MultiInputPolicy,
-    }
+    policy_aliases: ClassVar[dict[str, type]] = POLICY_ALIASES  # type: ignore[assignment]
+    # SB3's wrapping plus a VecMonitor where statistics are missing; no normalising VecNormalize.
+    _wrap_env = staticmethod(wrap_env)
 
     config: R2IConfig
 
@@ -178,15 +158,15 @@ class R2I(ConstructionMixin, PersistenceMixin, LoopMixin, BaseAlgorithm):
         _init_setup_model: bool = True,
         **config_overrides: Any,
     ) -> None:
-        _check_face_arguments(seed, verbose, preset, stats_window_size, tensorboard_log)
-        _check_device_request(device)
+        build.check_arguments(seed, verbose, preset, stats_window_size, tensorboard_log)
+        build.check_device_request(device)
         distributed.initialize_from_env()  # several hosts: R2I_COORDINATOR_ADDRESS etc.
-        policy, env = self._split_policy_env(policy, env)
+        policy, env = split_policy_env(policy, env)
         # Each process of a multi-host run steps its own envs.
         env_seed = None if seed is None else distributed.process_seed(seed)
-        venv = self._make_venv(env, n_envs, env_seed, verbose, monitor_wrapper, vec_env_cls)
-        policy_class = self._resolve_policy(policy, venv)
-        config = self._build_config(preset, venv, policy_kwargs, config_overrides)
+        venv = make_venv(env, n_envs, env_seed, verbose, monitor_wrapper, vec_env_cls)
+        policy_class = resolve_policy(policy, venv)
+        config = build.build_config(preset, venv, policy_kwargs, config_overrides)
         super().__init__(
             policy=policy_class,  # type: ignore[arg-type]
             env=venv,
@@ -211,9 +191,33 @@ class R2I(ConstructionMixin, PersistenceMixin, LoopMixin, BaseAlgorithm):
         resolve_overlap(overlap, None)  # a clear error now for a bad value
         self.overlap = overlap
         self._parallel: distributed.DataParallel | None = None
-        self._learner: _FaceLearner | None = None
+        self._learner: Learner | None = None
         if _init_setup_model:
             self._setup_model()
+
+    def _setup_model(self, initialise: bool = True) -> None:
+        """Build (or fetch the shared) agent, the train state and the core ``Learner``
+        (:func:`r2i_agent.build.build_core`); resume a ``replay_dir`` that holds a replay.
+
+        :param initialise: initialise the parameters; ``load`` passes ``False`` and fills a
+            zero template from the file instead.
+        """
+        config = R2IConfig.from_dict(self._config_data)
+        self.config = config
+        self.set_random_seed(self.seed)
+        core = build.build_core(
+            config, self.env, self.observation_space, self.action_space, n_envs=int(self.n_envs),
+            seed=self.seed, device=self._device_request, devices=self._devices_request,
+            replay_dir=self._replay_dir, initialise=initialise, verbose=self.verbose,
+        )  # fmt: skip
+        self._jax_device, self._agent, self._parallel = core.device, core.agent, core.parallel
+        self._learner = core.learner
+        if len(core.learner.replay):  # a replay_dir that holds a replay: resume it
+            self._adopt_replay(core.learner.replay, repr(core.learner.replay.directory))
+        self._predict_key = jax.random.fold_in(jax.random.key(core.seed), 1)
+        self._deterministic_key = jax.random.key(0)
+        self._carry_template = core.agent.initial_carry(1)
+        self._state_keys = acting.state_keys(self._carry_template)
 
     @property
     def preset(self) -> str:
@@ -248,7 +252,6 @@ class R2I(ConstructionMixin, PersistenceMixin, LoopMixin, BaseAlgorithm):
         """The JAX device the parameters live on (``device`` mapped to JAX)."""
         return self._jax_device
 
-    # ------------------------------------------------------------------ seeding, env
     def set_random_seed(self, seed: int | None = None) -> None:
         """Seed python, numpy, torch, the action space and the env (SB3), tolerating VecEnvs
         without ``seed`` (SuperSuit's ``ConcatVecEnv``). The JAX key is derived from ``seed``
@@ -331,12 +334,12 @@ class R2I(ConstructionMixin, PersistenceMixin, LoopMixin, BaseAlgorithm):
             )
         learner = self.learner
         if total_timesteps is None:
-            total_timesteps, source = self._default_budget()
+            total_timesteps, source = budget.default_budget(budget.env_id(self.env), self.preset)
             if self.verbose >= 1:
                 print(f"R2I: training for {total_timesteps:,} env steps ({source}).")
             if progress_bar is None:
                 progress_bar = True
-        elif not _is_int(total_timesteps) or total_timesteps < 0:
+        elif not build.is_int(total_timesteps) or total_timesteps < 0:
             raise TypeError(
                 f"total_timesteps must be a non-negative int or None, got {total_timesteps!r}."
             )
@@ -345,27 +348,39 @@ class R2I(ConstructionMixin, PersistenceMixin, LoopMixin, BaseAlgorithm):
         total_timesteps, callback = self._setup_learn(
             total_timesteps, callback, reset_num_timesteps, tb_log_name, progress_bar
         )
-        cfg = self.config
-        clock = budget.LearnClock(
-            self.n_envs, cfg.train_ratio / (cfg.batch_size * cfg.batch_length)
-        )
+        clock = budget.LearnClock(self.n_envs, learner.train_steps_per_env_step)
         if learner.obs is None or self._last_obs is not previous_obs:
             learner.reset(obs=self._last_obs)  # SB3 just reset the env: start from that obs
         overlap = resolve_overlap(self.overlap, self.env)
         callback.on_training_start(locals(), globals())
-        loop = self._overlapped_loop if overlap else self._loop
-        with DeferredInterrupt() as self._interrupt:
-            learner.stop_requested = self._interrupt.stop_requested
+        with DeferredInterrupt() as interrupt:
+            learner.stop_requested = interrupt.stop_requested
+            hooks = SB3Hooks(
+                self, callback, log_interval, clock, progress_bar, total_timesteps, interrupt
+            )
             try:
-                loop(total_timesteps, callback, log_interval, progress_bar, clock)
+                learner.learn(total_timesteps - self.num_timesteps, hooks, overlap)
             except BaseException:  # Ctrl-C at a boundary (the model is whole), or an error
                 close_progress_bars(callback)
                 raise
             finally:
-                self._interrupt = DeferredInterrupt()  # train() outside learn: never stops
-                learner.stop_requested = self._interrupt.stop_requested
+                learner.stop_requested = Learner.never_stop  # train() outside learn
         callback.on_training_end()
         return self
+
+    def train(self, gradient_steps: int, batches: list | None = None) -> None:
+        """Run ``gradient_steps`` jitted train steps (world model, then actor and critic) on
+        fresh replay batches, and record every loss term under ``train/``.
+
+        :param gradient_steps: number of train steps.
+        :param batches: ``(batch, key)`` pairs drawn before (``Learner.draw_batches``).
+        """
+        record_train(self, gradient_steps, self.learner.train(gradient_steps, batches))
+
+    def dump_logs(self) -> None:
+        """Record the ``time/`` and ``rollout/`` keys and write the logger (as SB3's off-policy
+        algorithms do); ``LogEveryNTimesteps`` calls this."""
+        dump_logs(self)
 
     @property
     def default_budget(self) -> int:
@@ -375,15 +390,149 @@ class R2I(ConstructionMixin, PersistenceMixin, LoopMixin, BaseAlgorithm):
 
         :raises ValueError: for an env outside the bundled, Atari, DMC and Memory Maze suites.
         """
-        return self._default_budget()[0]
+        return budget.default_budget(budget.env_id(self.env), self.preset)[0]
 
-    def _default_budget(self) -> tuple[int, str]:
-        env_id = None
-        if self.env is not None:
-            with contextlib.suppress(AttributeError, NotImplementedError, IndexError):
-                spec = self.env.get_attr("spec")[0]
-                env_id = getattr(spec, "id", None)
-        return budget.default_budget(env_id, self.preset)
+    # ------------------------------------------------------------------ model files
+    def _excluded_save_params(self) -> list[str]:
+        return [*super()._excluded_save_params(), *model_file.EXCLUDED]
+
+    def _get_torch_save_params(self) -> tuple[list[str], list[str]]:
+        return list(PARAM_GROUPS), []
+
+    # The parameter groups, as SB3 finds them with ``recursive_getattr(model, name)``.
+    world_model = property(lambda self: ParameterGroup(self, "world_model"))
+    actor = property(lambda self: ParameterGroup(self, "actor"))
+    critic = property(lambda self: ParameterGroup(self, "critic"))
+    slow_critic = property(lambda self: ParameterGroup(self, "slow_critic"))
+    optimizer = property(lambda self: ParameterGroup(self, "optimizer"))
+    training_state = property(lambda self: ParameterGroup(self, "training_state"))
+
+    def save(
+        self,
+        path: str | pathlib.Path | io.BufferedIOBase,
+        exclude: Iterable[str] | None = None,
+        include: Iterable[str] | None = None,
+    ) -> None:
+        """Save the model in SB3's zip format, atomically (:mod:`r2i_agent.model_file`).
+
+        Members: ``data`` (JSON of the attributes, with the config), ``<group>.pth`` for each
+        of ``world_model``, ``actor``, ``critic``, ``slow_critic``, ``optimizer`` and
+        ``training_state`` (flat name -> tensor dicts: ``torch.load(f, weights_only=True)``
+        reads them), and SB3's version and system info. The replay buffer is not included
+        (see :meth:`save_replay_buffer`). A path is written to a temporary file in the same
+        folder and moved into place, so a crash never leaves a half-written model.
+
+        :param path: a path (``.zip`` is appended when it has no suffix) or a writable
+            binary file object.
+        :param exclude: attribute names to leave out, in addition to the default ones.
+        :param include: attribute names to save although excluded by default.
+        """
+        model_file.write(self, path, exclude, include)
+
+    def set_parameters(
+        self,
+        load_path_or_dict: str | pathlib.Path | io.BufferedIOBase | dict[str, Any],
+        exact_match: bool = True,
+        device: th.device | str = "auto",
+    ) -> None:
+        """Load parameter groups from a saved model or a ``get_parameters()``-style dict.
+
+        :param load_path_or_dict: a zip written by :meth:`save`, or ``{group: {name: tensor}}``.
+        :param exact_match: require every group and every name (``False`` updates what is given).
+        :param device: where torch puts the tensors while reading the zip.
+        :raises ValueError: naming the file and the unknown, missing or mismatched entries.
+        """
+        model_file.set_parameters(self, load_path_or_dict, exact_match, device)
+
+    @classmethod
+    def load(  # type: ignore[override]
+        cls: type[SelfR2I],
+        path: str | pathlib.Path | io.BufferedIOBase,
+        env: GymEnv | None = None,
+        device: th.device | str = "auto",
+        custom_objects: dict[str, Any] | None = None,
+        print_system_info: bool = False,
+        force_reset: bool = True,
+        allow_pickle: bool = False,
+        devices: int | str | None = None,
+        replay_dir: str | os.PathLike[str] | None = None,
+        **kwargs: Any,
+    ) -> SelfR2I:
+        """Load a model written by :meth:`save` (SB3's ``load`` semantics, clearer errors).
+
+        To continue training exactly where it stopped::
+
+            model = R2I.load("model.zip", env=env)
+            model.load_replay_buffer("replay.pkl")   # optional, see save_replay_buffer
+            model.learn(n, reset_num_timesteps=False)
+
+        :param path: the zip (``.zip`` may be left out) or a readable binary file object.
+        :param env: the env to continue on; its spaces must match, its number of envs may
+            differ. ``None`` gives a model for ``predict`` (and ``set_env`` later).
+        :param device: ``"auto"``, ``"cpu"`` or ``"cuda"`` (see the constructor).
+        :param custom_objects: values that replace stored attributes without unpickling them.
+        :param print_system_info: print the saving and the current system's versions.
+        :param force_reset: reset the env before the next ``learn``.
+        :param allow_pickle: unpickle the file's ``data`` entries as SB3 does. **This runs any
+            code the file holds**: only for trusted files written by other tools. By default
+            entries are read by :mod:`r2i_agent.safe_pickle`, which resolves only the spaces,
+            arrays, deques and policy aliases R2I writes and refuses anything else unrun
+            (ignored with a ``UserWarning``; a refused space is an error).
+        :param devices: train data parallel over this many devices (see the constructor).
+        :param replay_dir: keep the replay on disk in this folder; a folder that holds the
+            replay of an earlier run (``R2I(..., replay_dir=...)``) is resumed, and counts as
+            the prefill, as :meth:`load_replay_buffer` does.
+        :param kwargs: attributes to change (e.g. ``verbose``, ``tensorboard_log``) and config
+            fields that do not change the networks (e.g. ``train_ratio``, ``batch_size``).
+        :raises ValueError: naming the file, for a missing member, a truncated, corrupt or
+            foreign file, or an env whose spaces differ from the model's.
+        """
+        saved = model_file.read(path, device, custom_objects, print_system_info, allow_pickle)
+        return model_file.restore(cls, saved, env, device, force_reset, devices, replay_dir, kwargs)
+
+    def save_replay_buffer(self, path: str | os.PathLike[str]) -> None:
+        """Save the replay buffer (``.pkl`` is appended when the path has no suffix).
+
+        The file is ``SequenceReplay``'s own ``.npz`` archive (no pickle), written atomically;
+        it holds the streams, their flags and the sampling RNG state. A replay kept on disk
+        (``replay_dir``) is not copied: it is flushed in place (with a ``UserWarning`` naming
+        its folder), and ``R2I.load(..., replay_dir=...)`` resumes it.
+
+        :param path: where to write.
+        """
+        replay = self.learner.replay
+        if replay.directory is not None:
+            replay.flush()
+            warnings.warn(
+                f"This model's replay lives on disk in {replay.directory!r}; save_replay_buffer "
+                "flushes it there instead of copying it (the same message each time, so it "
+                f"shows once). Resume it with R2I.load(..., replay_dir={replay.directory!r}).",
+                UserWarning,
+                stacklevel=2,
+            )
+            return
+        replay.save(model_file.with_suffix(path, ".pkl"))
+
+    def load_replay_buffer(self, path: str | os.PathLike[str]) -> None:
+        """Load a replay buffer written by :meth:`save_replay_buffer`.
+
+        A buffer holding at least the prefill (``learning_starts``) counts as the prefill, so
+        training starts at once. The env is reset before the next ``learn`` so that the
+        buffer's streams continue with a fresh episode.
+
+        :param path: the file (``.pkl`` may be left out).
+        :raises ValueError: if the file is not a replay buffer, or was recorded with another
+            number of envs or other spaces.
+        """
+        file = model_file.with_suffix(path, ".pkl")
+        if not os.path.exists(file) and os.path.exists(path):
+            file = os.fspath(path)
+        self._adopt_replay(SequenceReplay.load(file), repr(file))
+
+    def _adopt_replay(self, replay: SequenceReplay, source: str) -> None:
+        """Train on ``replay`` from now on (``Learner.adopt_replay``); it counts as prefill."""
+        self.learner.adopt_replay(replay, source)
+        self._last_obs = None
 
     # ------------------------------------------------------------------ predict
     def predict(
@@ -421,68 +570,22 @@ class R2I(ConstructionMixin, PersistenceMixin, LoopMixin, BaseAlgorithm):
         :return: the actions (un-batched for an un-batched observation) and the next state.
         """
         agent = self._agent
-        obs, vectorized, n = self._batch_observation(observation)
-        if state is None:
-            carry = {
-                k: np.zeros((n, *v.shape[1:]), v.dtype) for k, v in self._carry_template.items()
-            }
-            is_first = np.ones(n, bool)
-        else:
-            carry = carry_from_state(state, self._state_keys, self._carry_template, n)
-            is_first = episode_starts(episode_start, n)
+        obs, vectorized, n = acting.batch_observation(self.observation_space, agent, observation)
+        carry, is_first = acting.carry_in(
+            state, episode_start, self._carry_template, self._state_keys, n
+        )
         if deterministic:
             key = self._deterministic_key
         else:
             self._predict_key, key = split_key(self._predict_key)
         new_carry, action = agent.policy_step(
-            self.learner.acting_params(),
-            carry,
-            obs,
-            is_first,
-            key,
+            self.learner.acting_params(), carry, obs, is_first, key,
             deterministic=bool(deterministic),
-        )
-        core_action = np.asarray(action)
-        env_action = to_env_action(agent.act_spec, core_action)
-        new_state = tuple(
-            np.asarray(new_carry[k]).astype(agent.action_dtype)
-            if k == "action"
-            else np.asarray(new_carry[k])
-            for k in self._state_keys
-        )
+        )  # fmt: skip
+        env_action = to_env_action(agent.act_spec, np.asarray(action))
         if not vectorized:
             env_action = env_action.squeeze(axis=0)  # as SB3: a 0-d array for Discrete
-        return env_action, new_state
-
-    def _batch_observation(self, observation: Any) -> tuple[dict[str, np.ndarray], bool, int]:
-        """Observation(s) -> (the core's obs dict, batched (n, ...), was it vectorized, n)."""
-        space = self.observation_space
-        if isinstance(space, spaces.Dict):
-            if not isinstance(observation, Mapping):
-                raise ValueError(
-                    f"The observation space is a Dict with keys {list(space.spaces)}; pass a "
-                    f"dict of arrays, not {type(observation).__name__}."
-                )
-            observation = {
-                key: maybe_transpose(np.asarray(observation[key]), sub)
-                for key, sub in space.spaces.items()
-            }
-        else:
-            observation = maybe_transpose(np.asarray(observation), space)
-        vectorized = is_vectorized_observation(observation, space)
-        if isinstance(space, spaces.Dict):
-            batched = {
-                key: np.asarray(value).reshape((-1, *space.spaces[key].shape))
-                for key, value in observation.items()
-            }
-        else:
-            batched = np.asarray(observation).reshape((-1, *space.shape))
-        obs = obs_to_dict(self._agent, batched)
-        row = "observation" if vectorized else ""  # outside the space, or non-finite: error
-        check_observations(space, obs, "predict", row_name=row)
-        dtypes = {k.name: k.dtype for k in self._agent.obs_spec.keys}
-        obs = {name: np.asarray(value, dtypes[name]) for name, value in obs.items()}
-        return obs, vectorized, len(next(iter(obs.values())))
+        return env_action, acting.state_out(agent, new_carry, self._state_keys)
 
     def __repr__(self) -> str:
         preset, n_envs = getattr(self, "preset", "?"), getattr(self, "n_envs", "?")

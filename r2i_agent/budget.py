@@ -9,6 +9,7 @@ estimate of the wall time left.
 
 from __future__ import annotations
 
+import contextlib
 import warnings
 from dataclasses import dataclass
 from typing import Any
@@ -70,6 +71,15 @@ SUITES: tuple[Suite, ...] = (
     # Every other bundled r2i/ id is a POPGym task.
     Suite("POPGym", ("r2i/",), 10_000_000, "paper Appendix E (10M env steps)"),
 )
+
+
+def env_id(venv: Any) -> str | None:
+    """The gymnasium id of a VecEnv's first env (``env.spec.id``), where it has one."""
+    if venv is None:
+        return None
+    with contextlib.suppress(AttributeError, NotImplementedError, IndexError):
+        return getattr(venv.get_attr("spec")[0], "id", None)
+    return None
 
 
 def default_budget(env_id: str | None, preset: str) -> tuple[int, str]:

@@ -156,7 +156,7 @@ def train_command(args: argparse.Namespace) -> int:
     from stable_baselines3.common.logger import CSVOutputFormat, Logger
 
     from r2i_agent.algorithm import R2I
-    from r2i_agent.construction import cpu_preset_note
+    from r2i_agent.build import cpu_preset_note
 
     env_id = resolve_env_id(args.env)
     out = pathlib.Path(args.out)

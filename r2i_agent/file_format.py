@@ -21,7 +21,7 @@ only); a dict of arrays for dict observations.
 
 Pytrees: :func:`tree_state_dict` names each leaf by its path, as a torch ``state_dict`` does
 (:func:`_tree_names`), and :func:`to_tensor` stores it bit-exactly; :func:`tree_from_state_dict`
-rebuilds the pytree, checking names, shapes and dtypes. :mod:`r2i_agent.persistence`
+rebuilds the pytree, checking names, shapes and dtypes. :mod:`r2i_agent.model_file`
 documents the members and groups.
 """
 

@@ -2,15 +2,20 @@
 
 ``Learner`` drives any SB3 ``VecEnv`` with an ``Agent``: it keeps the policy carry, turns
 VecEnv steps into replay records with correct episode boundaries, and runs jitted train
-steps at ``train_ratio`` replayed steps per env step. It works on its own (``learn``) and
-is what the ``R2I`` face drives.
+steps at ``train_ratio`` replayed steps per env step (its one train-credit rule,
+:attr:`Learner.train_steps_per_env_step`). :meth:`Learner.learn` is the one training loop, in
+two strategies: synchronous, or overlapped (a thread collects the next rollout while a train
+phase runs). It works on its own, and the ``R2I`` face drives it through :class:`LoopHooks`
+(:mod:`r2i_agent.learn_hooks`: SB3's callbacks, counters, logger and clock).
 """
 
 from __future__ import annotations
 
 import collections
+import concurrent.futures
 import contextlib
 import copy
+import time
 import warnings
 from collections.abc import Callable
 from typing import Any
@@ -72,6 +77,8 @@ class Learner:
         self.env_steps = 0  # vector steps x n_envs since the start of training
         self.train_steps = 0
         self.train_credit = 0.0
+        # Records of a loaded replay (R2I.load_replay_buffer): they count as the prefill.
+        self.replay_records_loaded = 0
         self.obs: Any = None
         self.episode_start = np.ones(self.n_envs, bool)
         self.carry = self.agent.initial_carry(self.n_envs)
@@ -82,8 +89,16 @@ class Learner:
         self.recent_skips: collections.deque[tuple[int, int]] = collections.deque()
         self.skip_warned = False
         self.first_skip_warned = False
+        # Places a train-state (sub)tree as this learner trains (the face: on its device, or
+        # replicated over its devices); used when parameters are loaded into it.
+        self.place: Callable[[Any], Any] = jax.device_put
         # Asked between train steps; the face sets it to its Ctrl-C state while it learns.
-        self.stop_requested: Callable[[], bool] = lambda: False
+        self.stop_requested: Callable[[], bool] = Learner.never_stop
+
+    @staticmethod
+    def never_stop() -> bool:
+        """The default :attr:`stop_requested`: train phases run to their end."""
+        return False
 
     # ------------------------------------------------------------------ env side
     def reset(self, obs: Any = None) -> None:
@@ -197,14 +212,22 @@ class Learner:
     # ------------------------------------------------------------------ train side
     @property
     def prefilling(self) -> bool:
-        return self.env_steps < self.config.prefill
+        """Acting at random: fewer env steps than the prefill, and no loaded replay of it."""
+        prefill = self.config.prefill
+        return self.env_steps < prefill and self.replay_records_loaded < prefill
+
+    @property
+    def train_steps_per_env_step(self) -> float:
+        """The train-credit rule: ``train_ratio`` replayed steps per env step, and each train
+        step replays ``batch_size * batch_length`` of them."""
+        cfg = self.config
+        return cfg.train_ratio / (cfg.batch_size * cfg.batch_length)
 
     def train_due(self) -> int:
         """Add this vector step's credit; the number of train steps now due."""
         if self.prefilling or not self.replay.can_sample(self.config.batch_length):
             return 0
-        cfg = self.config
-        self.train_credit += self.n_envs * cfg.train_ratio / (cfg.batch_size * cfg.batch_length)
+        self.train_credit += self.n_envs * self.train_steps_per_env_step
         due = int(self.train_credit)
         self.train_credit -= due
         return due
@@ -301,19 +324,136 @@ class Learner:
         else:
             self.skip_warned = False
 
+    def adopt_replay(self, replay: SequenceReplay, source: str) -> None:
+        """Train on ``replay`` from now on (checked against this learner); it counts as the
+        prefill, and the envs start afresh so that its streams continue with new episodes."""
+        if replay.n_envs != self.n_envs:
+            raise ValueError(
+                f"The replay buffer {source} holds {replay.n_envs} env streams but the model runs "
+                f"{self.n_envs} envs; load it into a model with n_envs={replay.n_envs}."
+            )
+        if replay.keys:
+            want = {k: (v.shape[2:], v.dtype) for k, v in self.agent.dummy_batch(1, 1).items()}
+            if replay.layout() != want:
+                raise ValueError(
+                    f"The replay buffer {source} was recorded with other spaces: its records "
+                    f"are {replay.layout()}, this model's are {want}."
+                )
+        if self.replay is not replay:
+            self.replay.close()
+        self.replay = replay
+        self.replay_records_loaded = len(replay)
+        self.obs = None
+
+    # ------------------------------------------------------------------ the loop
     def learn(
-        self, total_steps: int, on_step: Callable[[Learner, tuple], bool] | None = None
+        self, env_steps: int, hooks: LoopHooks | None = None, overlap: bool = False
     ) -> Learner:
-        """Run until ``total_steps`` more env steps; ``on_step`` returning False stops early."""
+        """Take ``env_steps`` more env steps (in whole vector steps), training whenever the
+        train credit makes steps due; ``hooks`` see every step, rollout and train phase.
+
+        A rollout is the run of vector steps between two train phases. With ``overlap``
+        (:mod:`r2i_agent.workers`), each train phase runs on batches drawn before it while a
+        thread collects the next rollout with the parameters from before the phase; the hooks
+        see those steps after the phase.
+        """
+        hooks = hooks if hooks is not None else LoopHooks()
         if self.obs is None:
             self.reset()
-        target = self.env_steps + total_steps
-        while self.env_steps < target:
-            output = self.env_step(random=self.prefilling)
-            self.train(self.train_due())
-            if on_step is not None and on_step(self, output) is False:
-                break
+        (self._learn_overlapped if overlap else self._learn_synchronous)(env_steps, hooks)
         return self
+
+    def _learn_synchronous(self, budget: int, hooks: LoopHooks) -> None:
+        taken, going = 0, True
+        while going and taken < budget:
+            hooks.rollout_start()
+            due = 0
+            while taken < budget:
+                tick = time.perf_counter()
+                output = self.env_step(random=self.prefilling)
+                hooks.acted(time.perf_counter() - tick)
+                taken += self.n_envs
+                if not hooks.step(output, self.last_action):
+                    going = False
+                    break
+                hooks.boundary()
+                due = self.train_due()
+                if due:
+                    break
+            hooks.rollout_end()
+            if going and due:
+                hooks.train(self, due, None)
+                hooks.boundary()
+                hooks.phase_done()
+
+    def _learn_overlapped(self, budget: int, hooks: LoopHooks) -> None:
+        with concurrent.futures.ThreadPoolExecutor(1, thread_name_prefix="r2i-actor") as pool:
+            steps = self.collect(budget)  # the first rollout
+            taken = len(steps) * self.n_envs
+            while steps:
+                hooks.rollout_start()
+                stopped = False
+                for output, action, _ in steps:
+                    if stopped:
+                        hooks.skipped(1)  # collected after the stop: counted, not seen
+                    elif not hooks.step(output, action):
+                        stopped = True
+                hooks.rollout_end()
+                due = steps[-1][2]
+                if stopped or not due:
+                    return
+                batches = self.draw_batches(due)
+                actor = None
+                if taken < budget:
+                    params = self.acting_params(copy=True)
+                    actor = pool.submit(self.collect, budget - taken, params)
+                try:
+                    hooks.train(self, due, batches)
+                    hooks.boundary()
+                except BaseException:  # e.g. Ctrl-C: no env step is left in flight, and the
+                    if actor is not None:  # rollout collected meanwhile is counted
+                        hooks.skipped(len(actor.result()))
+                    raise
+                tick = time.perf_counter()
+                steps = [] if actor is None else actor.result()
+                hooks.acted(time.perf_counter() - tick, len(steps))
+                taken += len(steps) * self.n_envs
+                hooks.phase_done()
+
+
+class LoopHooks:
+    """The caller's side of :meth:`Learner.learn`: these do nothing (and train plainly). The
+    ``R2I`` face's (:class:`r2i_agent.learn_hooks.SB3Hooks`) count env steps, run SB3's
+    callbacks, log, time the phases for the estimate and stop on Ctrl-C."""
+
+    def rollout_start(self) -> None:
+        """A rollout begins."""
+
+    def step(self, output: tuple, action: np.ndarray) -> bool:
+        """After each vector step (``output`` is the VecEnv's, ``action`` the core action it
+        took); False stops the loop."""
+        return True
+
+    def skipped(self, vector_steps: int) -> None:
+        """Vector steps taken that :meth:`step` will not see: an overlapped rollout's steps
+        after a stop, or collected while a train phase was interrupted."""
+
+    def rollout_end(self) -> None:
+        """A rollout ended (a train phase is due, the budget is spent, or a step stopped)."""
+
+    def train(self, learner: Learner, steps: int, batches: list | None) -> None:
+        """Run a train phase of ``steps`` train steps (on ``batches`` drawn before, if any)."""
+        learner.train(steps, batches)
+
+    def boundary(self) -> None:
+        """A point where the loop may be stopped by raising (after a synchronous env step
+        and after a train phase): the learner is whole there."""
+
+    def acted(self, seconds: float, vector_steps: int = 1) -> None:
+        """Wall time spent acting (waiting for the overlapped rollout, with its steps)."""
+
+    def phase_done(self) -> None:
+        """A train phase and its bookkeeping are done."""
 
 
 def evaluate(

@@ -5,7 +5,7 @@ process (SB3's ``SubprocVecEnv``, as ``make_vec_env(..., vec_env_cls=...)`` buil
 ``overlap`` on (the default for a ``SubprocVecEnv``), ``learn`` trains each phase on batches
 drawn before it while an actor thread collects the next rollout
 (:meth:`r2i_agent.train.Learner.collect`) with the parameters from before the phase
-(``R2I._overlapped_loop`` in :mod:`r2i_agent.loops`), as the official code's actor and learner
+(``Learner.learn`` with ``overlap``), as the official code's actor and learner
 do. The price is the policy's age: each rollout acts with parameters one train phase staler
 than in the synchronous loop. The batches, keys and train ratio are as before, so an
 overlapped run is exactly its strict-order reference whether the envs step in workers or not.

@@ -35,6 +35,6 @@ def _paper_preset_by_default(request: pytest.FixtureRequest, monkeypatch: pytest
     Most tests predate that rule and build what a GPU machine builds (the paper preset for the
     env); tests marked ``cpu_default`` see this machine as it is."""
     if "cpu_default" not in request.keywords:
-        from r2i_agent import construction
+        from r2i_agent import build
 
-        monkeypatch.setattr(construction, "has_accelerator", lambda: True)
+        monkeypatch.setattr(build, "has_accelerator", lambda: True)

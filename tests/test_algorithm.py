@@ -41,11 +41,12 @@ from stable_baselines3.common.vec_env import (
 )
 
 import r2i_agent.algorithm as algorithm
-from r2i_agent import R2I, construction, file_format, persistence, safe_pickle
+from r2i_agent import R2I, build, file_format, model_file, safe_pickle
 from r2i_agent.agent import Agent
-from r2i_agent.algorithm import CnnPolicy, MlpPolicy, default_preset, train_log_key
+from r2i_agent.algorithm import CnnPolicy, MlpPolicy, default_preset
 from r2i_agent.file_format import tree_from_state_dict, tree_state_dict
-from r2i_agent.persistence import PARAM_GROUPS
+from r2i_agent.learn_hooks import train_log_key
+from r2i_agent.model_file import PARAM_GROUPS
 from r2i_agent.replay import SequenceReplay
 from r2i_agent.world_model import WorldModel
 
@@ -207,7 +208,7 @@ def test_default_preset_by_env_kind() -> None:
 
 
 def test_cpu_preset_note_is_shown_once(monkeypatch: pytest.MonkeyPatch, capsys: Any) -> None:
-    monkeypatch.setattr(construction, "_cpu_note_shown", False)
+    monkeypatch.setattr(build, "_cpu_note_shown", False)
     cpu = jax.devices("cpu")[0]
 
     class Gpu:
@@ -228,23 +229,21 @@ def test_verbose_construction_prints_device(capsys: Any) -> None:
 
 
 def test_device_mapping() -> None:
-    assert construction._jax_device("cpu").platform == "cpu"
-    assert construction._jax_device("auto") == jax.devices()[0]
+    assert build.jax_device("cpu").platform == "cpu"
+    assert build.jax_device("auto") == jax.devices()[0]
     if not any(d.platform == "gpu" for d in jax.devices()):
-        assert construction._jax_device("cuda").platform == "cpu"  # SB3's fallback
+        assert build.jax_device("cuda").platform == "cpu"  # SB3's fallback
     with pytest.raises(ValueError, match="runs on 'auto', 'cpu' or 'cuda"):
-        construction._jax_device("tpu")
+        build.jax_device("tpu")
 
 
 def test_moved_names_are_still_importable_from_algorithm() -> None:
-    """Issue 21 split algorithm.py; its public names stay, and so does the policy aliases'
-    module path, which format-1 files pickle and ``safe_pickle.ALLOWED`` lists."""
-    assert algorithm.SAVE_FORMAT is persistence.SAVE_FORMAT
-    assert algorithm.PARAM_GROUPS is persistence.PARAM_GROUPS
-    assert algorithm.cpu_preset_note is construction.cpu_preset_note
-    assert algorithm.default_preset is construction.default_preset
-    assert algorithm.tree_state_dict is file_format.tree_state_dict
-    assert algorithm.tree_from_state_dict is file_format.tree_from_state_dict
+    """Issues 21 and 31 split algorithm.py; its public names stay, and so does the policy
+    aliases' module path, which format-1 files pickle and ``safe_pickle.ALLOWED`` lists."""
+    assert algorithm.SAVE_FORMAT is model_file.SAVE_FORMAT
+    assert algorithm.PARAM_GROUPS is model_file.PARAM_GROUPS
+    assert algorithm.cpu_preset_note is build.cpu_preset_note
+    assert algorithm.default_preset is build.default_preset
     for alias in (algorithm.R2IPolicy, MlpPolicy, CnnPolicy, algorithm.MultiInputPolicy):
         assert alias.__module__ == "r2i_agent.algorithm"
         assert getattr(algorithm, alias.__name__) is alias
@@ -524,7 +523,7 @@ def test_save_load_gives_identical_deterministic_actions(trained: dict[str, Any]
                     loaded = th.load(file, weights_only=True)
                 assert all(isinstance(v, th.Tensor) for v in loaded.values())
         data = json.loads(archive.read("data"))
-    assert data["_r2i_format"] == persistence.SAVE_FORMAT
+    assert data["_r2i_format"] == model_file.SAVE_FORMAT
     assert data["_config_data"]["batch_size"] == 2  # the config is plain JSON
 
     loaded = R2I.load(path)

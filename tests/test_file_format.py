@@ -11,7 +11,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from r2i_agent import R2I, algorithm, file_format, persistence, safe_pickle
+from r2i_agent import R2I, algorithm, file_format, model_file, safe_pickle
 from r2i_agent.file_format import array_from_json, array_to_json, space_from_json, space_to_json
 
 TINY: dict[str, Any] = dict(
@@ -81,7 +81,7 @@ def test_a_saved_file_holds_no_pickle_and_loads_without_unpickling(
 ) -> None:
     model, path = trained
     data = _entries(path)
-    assert data["_r2i_format"] == persistence.SAVE_FORMAT == 2
+    assert data["_r2i_format"] == model_file.SAVE_FORMAT == 2
     assert ":serialized:" not in json.dumps(data)
     assert data[file_format.JSON_ENTRY]["policy_class"] == "MlpPolicy"
 

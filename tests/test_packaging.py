@@ -271,6 +271,6 @@ def test_editable_install_maps_to_the_repo(tmp_path: Path) -> None:
     )
     report = json.loads(_run([sys.executable, "-c", code], tmp_path).stdout.strip())
     assert Path(report["pkg"]).resolve() == REPO / "r2i_agent" / "__init__.py"
-    assert Path(report["envs"]).resolve() == REPO / "envs" / "__init__.py"
-    assert Path(report["wrappers"]).resolve() == REPO / "wrappers" / "__init__.py"
+    assert Path(report["envs"]).resolve() == REPO / "r2i_agent" / "envs" / "__init__.py"
+    assert Path(report["wrappers"]).resolve() == REPO / "r2i_agent" / "wrappers" / "__init__.py"
     assert report["generic"] == {"envs": None, "wrappers": None}, report["generic"]

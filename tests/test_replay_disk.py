@@ -265,9 +265,9 @@ def test_r2i_replay_dir_is_resumed_by_load(tmp_path):
 
 
 def test_a_replay_too_big_for_memory_warns(monkeypatch):
-    from r2i_agent import construction
+    from r2i_agent import build
 
-    monkeypatch.setattr(construction, "_available_memory", lambda: 2**30)
+    monkeypatch.setattr(build, "_available_memory", lambda: 2**30)
     with pytest.warns(UserWarning, match=r"needs 11\.5 GiB.*replay_dir=PATH"):
-        assert construction._warn_if_replay_too_big(1_000_000, 12_345)
-    assert not construction._warn_if_replay_too_big(1000, 12_345)
+        assert build.warn_if_replay_too_big(1_000_000, 12_345)
+    assert not build.warn_if_replay_too_big(1000, 12_345)

@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 from stable_baselines3.common.vec_env import DummyVecEnv, SubprocVecEnv
 
-from r2i_agent import R2I, loops
+import r2i_agent.train as train_module
+from r2i_agent import R2I
 from r2i_agent.spaces import to_env_action
 from r2i_agent.train import Learner
 from r2i_agent.workers import resolve_overlap, resolve_vec_env_cls, steps_in_workers
@@ -114,7 +115,7 @@ def test_overlap_runs_the_same_in_workers_threaded_and_inline(monkeypatch) -> No
     threaded_sub.learn(STEPS)
     threaded_dummy, _ = model("dummy", overlap=True)
     threaded_dummy.learn(STEPS)
-    monkeypatch.setattr(loops.concurrent.futures, "ThreadPoolExecutor", InlineExecutor)
+    monkeypatch.setattr(train_module.concurrent.futures, "ThreadPoolExecutor", InlineExecutor)
     inline, _ = model("dummy", overlap=True)
     inline.learn(STEPS)
     assert steps_in_workers(threaded_sub.env) and not steps_in_workers(inline.env)
