@@ -875,6 +875,77 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     save_figure(fig, path)
 
 
+def verdict(full: dict[str, Any], cpu: dict[str, Any]) -> str:
+    """The README's verdict on issue 17's targets, from the full run's JSON (``full``) and the
+    ``--cpu --baseline`` run's (``cpu``); ``tools/generated.py`` writes it."""
+
+    def rec(result: dict, setting: str, model: str, b: int, t: int, scan: str = "parallel"):
+        want = (setting, model, scan, b, t)
+        keys = ("setting", "sequence_model", "scan", "batch_size", "batch_length")
+        return next(r for r in result["records"] if tuple(r[k] for k in keys) == want)
+
+    def ratio(result: dict, setting: str, b: int, t: int, key: str) -> float:
+        keys = ("setting", "batch_size", "batch_length")
+        return next(
+            r[key] for r in result["ratios"] if tuple(r[k] for k in keys) == (setting, b, t)
+        )
+
+    def predict_ms(result: dict, setting: str) -> float:
+        keys, want = ("setting", "sequence_model", "n_envs"), (setting, "s3m", 8)
+        return next(r["median_ms"] for r in result["predict"] if tuple(r[k] for k in keys) == want)
+
+    shapes = [(r["setting"], r["batch_size"], r["batch_length"]) for r in
+              cpu["ratios"] + full["ratios"]]  # fmt: skip
+    train = {shape: ratio(cpu if shape[0] == "cpu" else full, *shape, "gru_over_s3m_train")
+             for shape in shapes}  # fmt: skip
+    met = [f"{x:.2f}x at {n} {b} x {t}" for (n, b, t), x in train.items() if x >= 1]
+    missed = [f"{x:.2f}x at {n} {b} x {t}" for (n, b, t), x in train.items() if x < 1]
+    s3m, gru = rec(full, "width256", "s3m", 4, 1024), rec(full, "width256", "gru", 4, 1024)
+    seq = rec(full, "width256", "s3m", 4, 1024, "sequential")
+    peak = full["matmul_peak"]["flops_per_s"] / 1e9
+    train_flops_per_s = s3m["flops_per_step"] / (s3m["train_step_ms"] / 1e3) / 1e9
+    width256 = ("width256", "parallel", "s3m")
+    steps = [r["functions"]["train_step"] for r in full["records"]
+             if (r["setting"], r["scan"], r["sequence_model"]) == width256]  # fmt: skip
+    compiles = [compile_total(info, info["median_s"]) for info in steps]
+    base = {(r["batch_size"], r["batch_length"]): r["baseline_over_current"]
+            for r in cpu["baseline"]["records"]}  # fmt: skip
+    rev = cpu["baseline"]["rev"]
+    lines = [
+        "**Verdict.** Issue 17's targets, each from one run side by side (generated from "
+        "`speed.json` and `cpu-a6c955b.json`):",
+        "",
+        f"- **S3M train step no slower than the GRU's** (GRU time over S3M time). Met: "
+        f"{', '.join(met) or 'nowhere'}. Missed: {', '.join(missed) or 'nowhere'}.",
+        f"- **Where it misses, the FLOPs say why.** At width256 4 x 1024 the S3M train step does "
+        f"{s3m['flops_per_step'] / 1e9:.0f} GFLOP against the GRU's "
+        f"{gru['flops_per_step'] / 1e9:.0f}, and both imagine at "
+        f"{100 * s3m['imagine_fraction_of_peak']:.0f} % and "
+        f"{100 * gru['imagine_fraction_of_peak']:.0f} % of the matmul peak: the paper's three "
+        "SSM layers of P = 256 complex states, stepped from every posterior state, and a policy "
+        "and critic that read the SSM state.",
+        f"- **The width256 4 x 1024 full step: {s3m['train_step_ms'] / 1e3:.1f} s** (parallel "
+        f'scan; {seq["train_step_ms"] / 1e3:.1f} s with the sequential scan that `"auto"` '
+        f"picks on a CPU), at {train_flops_per_s:.0f} GFLOP/s against this run's "
+        f"{peak:.0f} GFLOP/s matmul peak. No figure of the official code was measured on this "
+        "machine in this run, so no ratio to it is quoted here.",
+        f"- **World-model step against the GRU's at T = 1024:** "
+        f"{ratio(full, 'width256', 4, 1024, 'gru_over_s3m_wm'):.2f}x at width256 and "
+        f"{ratio(full, 'popgym512', 4, 1024, 'gru_over_s3m_wm'):.2f}x at popgym512 "
+        "(target 3x).",
+        f"- **The cpu preset's train step against `{rev}`** (its time over ours): "
+        + ", ".join(f"{x:.2f}x at {b} x {t}" for (b, t), x in base.items())
+        + ".",
+        f"- **`predict` for 8 envs:** {predict_ms(cpu, 'cpu'):.2f} ms at the cpu preset and "
+        f"{predict_ms(full, 'width256'):.2f} ms at width256 (target <= 1 ms).",
+        f"- **Train-step compile** at width256: {min(compiles):.0f}-{max(compiles):.0f} s in this "
+        "run (`compile_time/` measures the cold start).",
+        "",
+        "CPU only: no GPU run (`--gpu`) has been made.",
+    ]
+    return "\n".join(lines)
+
+
 def markdown(result: dict[str, Any]) -> str:
     peak = result["matmul_peak"]["flops_per_s"]
     lines = [

@@ -18,6 +18,7 @@ import argparse
 import importlib.util
 import json
 import re
+import statistics
 import sys
 import warnings
 from collections.abc import Callable
@@ -301,9 +302,21 @@ def status_table() -> str:
         "| task | hardware | result (cpu preset unless named) | env steps | results |",
         "|---|---|---|---|---|",
     ]
-    for task, hw, result, steps, study in rows:
-        link = f"[{study}](benchmarks/results/{study}/README.md)" if study != "-" else "-"
-        lines.append(f"| {task} | {hw} | {result} | {steps} | {link} |")
+    by_task: dict[str, list[list[str]]] = {}
+    for row in rows:  # one line per task, in first-seen order
+        by_task.setdefault(row[0], []).append(row)
+    for task, group in by_task.items():
+        hw = ", ".join(dict.fromkeys(row[1] for row in group))
+        steps = "; ".join(dict.fromkeys(row[3] for row in group))
+        links = ", ".join(
+            f"[{row[4]}](benchmarks/results/{row[4]}/README.md)" if row[4] != "-" else "-"
+            for row in dict((row[4], row) for row in group).values()
+        )
+        if len({row[4] for row in group}) == 1:  # one study (its rows name their configs)
+            result = "; ".join(row[2] for row in group)
+        else:  # runs of several studies: each named
+            result = "; ".join(f"{row[4]}: {row[2]}" for row in group)
+        lines.append(f"| {task} | {hw} | {result} | {steps} | {links} |")
     lines += ["", "\\* measured with the cpu preset's earlier actor-critic (see the study)."]
     return "\n".join(lines)
 
@@ -392,11 +405,80 @@ def agent_cost_verdict() -> str:
     return _benchmark("agent_cost").verdict(_load("agent_cost/agent_cost.json"))
 
 
+def speed_verdict() -> str:
+    """The speed study's verdict, from its full run's and its cpu baseline run's JSON."""
+    return _benchmark("speed").verdict(_load("speed/speed.json"), _load("speed/cpu-a6c955b.json"))
+
+
+def presets_cost_table() -> str:
+    """What each preset costs on this project's CPU (docs/presets.md), from the learn_profile,
+    speed and construction JSONs and the presets' own batch shapes and train ratios."""
+    from r2i_agent.config import PRESETS, get_preset
+
+    profile = _load("learn_profile/learn_profile.json")
+    speed = _load("speed/speed.json")
+    built = _load("construction/construction.json")
+    task = profile["tasks"][0]
+    step = task["jitted"]["train_step"]
+    popgym = next(r for r in speed["records"] if (r["setting"], r["sequence_model"], r["scan"],
+                  r["batch_length"]) == ("popgym512", "s3m", "parallel", 1024))  # fmt: skip
+
+    def build_s(preset: str) -> str:
+        runs = [r for r in built["records"] if r["preset"] == preset]
+        if not runs:
+            return "not measured"
+        cold, warm = (
+            statistics.median(r["construct_s"] for r in runs if r["cache"] == cache)
+            for cache in ("cold", "warm")
+        )
+        link = "[construction](benchmarks/construction/README.md)"
+        return f"{cold:.1f} s / {warm:.1f} s ({built['machine']['cpu_model']}, {link})"
+
+    lines = [
+        "| preset | train step on a 2-core CPU | env steps per train step | CPU time per million "
+        "env steps | build (cold / warm XLA cache) | GPU |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name in PRESETS:
+        config = get_preset(name)
+        per_step = config.batch_size * config.batch_length / config.train_ratio
+        shape = f"{config.batch_size} x {config.batch_length} at train_ratio {config.train_ratio:g}"
+        train, million = "not measured", "not measured"
+        if name == "cpu":
+            where = f"{task['env_id']} at {task['batch_size']} x {task['batch_length']}"
+            link = "[learn_profile](benchmarks/learn_profile/README.md)"
+            train = f"{step['median_s']:.2f} s, {step['flops'] / 1e9:.1f} GFLOP ({where}, {link})"
+            days = 1e6 / task["env_steps_per_s"] / 86400
+            million = f"{days:.1f} days ({task['env_steps_per_s']:.1f} env steps/s in learn())"
+        elif name == "small-memory":
+            seconds = popgym["train_step_ms"] / 1e3
+            train = (f"not measured at its exact sizes; {seconds:.1f} s at the nearest size timed "
+                     "(popgym512, 4 x 1024; [speed](benchmarks/speed/README.md))")  # fmt: skip
+            million = f"at least {seconds / per_step * 1e6 / 86400:.1f} days (train steps alone)"
+        lines.append(f"| `{name}` | {train} | {per_step:g} ({shape}) | {million} | "
+                     f"{build_s(name)} | not measured |")  # fmt: skip
+    return "\n".join(lines)
+
+
 def memory_sizes_table() -> str:
     """What the cpu preset's memory rule picks for every bundled family (docs/presets.md)."""
     capacity = _benchmark("memory_capacity")
     records = _load("memory_capacity/memory_capacity.json")["records"]
     return capacity.sizes_table(records)
+
+
+def blocks_table() -> str:
+    """The table of every generated block (docs/development.md), from :data:`BLOCKS`."""
+    lines = ["| block | file | written by |", "|---|---|---|"]
+    for file, name, make in BLOCKS:
+        doc = " ".join((make.__doc__ or "").split()).split(" (")[0].rstrip(".")
+        lines.append(f"| `{name}` | `{file}` | `{make.__name__}`: {doc} |")
+    return "\n".join(lines)
+
+
+def docs_studies_table() -> str:
+    """The index of the studies, for the docs site (links to its Benchmarks pages)."""
+    return studies_table(for_docs=True)
 
 
 BLOCKS: list[tuple[str, str, Callable[[], str]]] = [
@@ -405,11 +487,14 @@ BLOCKS: list[tuple[str, str, Callable[[], str]]] = [
     ("README.md", "memory-summary", memory_summary),
     ("docs/environments.md", "envs", env_table),
     ("benchmarks/README.md", "studies", studies_table),
-    ("docs/benchmarks.md", "studies", lambda: studies_table(for_docs=True)),
+    ("docs/benchmarks.md", "studies", docs_studies_table),
     ("benchmarks/results/memory_capacity/README.md", "verdict", capacity_verdict),
     ("benchmarks/results/cap_diagnosis/README.md", "table", cap_diagnosis_table),
     ("docs/presets.md", "memory", memory_sizes_table),
+    ("docs/presets.md", "costs", presets_cost_table),
+    ("benchmarks/results/speed/README.md", "verdict", speed_verdict),
     ("benchmarks/results/agent_cost/README.md", "verdict", agent_cost_verdict),
+    ("docs/development.md", "blocks", blocks_table),
     ("benchmarks/results/long_memory/README.md", "sized", sized_runs),
 ]
 """(file relative to the repository root, block name, the function that writes its content)."""
