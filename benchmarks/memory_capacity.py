@@ -439,6 +439,19 @@ def verdict(records: list[dict]) -> str:
             f"{r['reward_accuracy']:.3f}, best linear probe of o_(t-k) {best:.3f} "
             f"(all parts: {r['probe_accuracy']['all']:.3f}; chance 0.25), so its cap is {state}."
         )
+    for r in final(records):
+        if r["task"] != "autoencode":
+            continue
+        best = max(v for n, v in r["probe_accuracy"].items() if n != "all")
+        where = "the read-out" if best >= 0.9 else "the state and its read-out"
+        lines.append(
+            f"Autoencode-Easy (52 suits held, named back in reverse, so the lag to the answer "
+            f"grows by 2 at every playback step): `{r['config']}` after {r['updates']} updates "
+            f"scores {r['reward_accuracy']:.3f} balanced on held-out and "
+            f"{r['train_reward_accuracy']:.3f} on its train windows, with the answer probed at "
+            f"{best:.3f} from its best part (chance 0.25): the world model does not learn the "
+            f"reward, so the cap there is {where}, before the actor."
+        )
     seeds = sorted({len(v["reward_accuracy"]) for v in summary(records).values()})
     lines.append(f"Seeds per row: {', '.join(map(str, seeds))} (the table lists each).")
     return " ".join(lines) or "No k = 32 or k = 64 record yet."
@@ -564,7 +577,8 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
 
 
 def merge(paths: list[str], out: pathlib.Path, command: str) -> dict[str, Any]:
-    """Join result files: records keyed by (config, task, seed, updates), the latest kept."""
+    """Join result files: records keyed by (config, task, seed, updates), the latest kept;
+    ``merged_from`` lists every run behind them (a merged part's runs, not the part)."""
     parts = [json.loads(pathlib.Path(p).read_text()) for p in paths]
     records: dict[tuple, dict] = {}
     for part in parts:
@@ -577,8 +591,12 @@ def merge(paths: list[str], out: pathlib.Path, command: str) -> dict[str, Any]:
     result = {
         "benchmark": "memory_capacity",
         "merge_command": command,
+        # every run's own fields; a part that is itself a merge brings its own entries
         "merged_from": [
-            {k: p.get(k) for k in ("command", "commit", "machine", "plan")} for p in parts
+            run
+            for p in parts
+            for run in p.get("merged_from")
+            or [{k: p.get(k) for k in ("command", "commit", "machine", "plan")}]
         ],  # fmt: skip
         "records": ordered,
     }

@@ -30,18 +30,18 @@ from typing import Any
 import gymnasium as gym
 import jax
 import numpy as np
-from r2i_agent.envs.bsuite.memory_chain import MemoryChain
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import r2i_agent  # noqa: F401  (registers the envs)
 from r2i_agent import world_model as wm_lib
-from r2i_agent.agent import guarded_update
 from r2i_agent.config import get_preset
+from r2i_agent.envs.bsuite.memory_chain import MemoryChain
 from r2i_agent.train import Learner
 from r2i_agent.world_model import WorldModel, features, world_model_loss
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 import common  # noqa: E402
+import memory_capacity  # noqa: E402
 
 # The cpu preset's sizes with the paper's (DreamerV3's) world-model loss; the cpu preset's own
 # loss changes are the overrides of CPU_LOSS.
@@ -126,19 +126,7 @@ def run_variant(
     agent, cfg = learner.agent, learner.config
 
     wm_cfg = cfg.world_model
-
-    @jax.jit
-    def update(params, opt, rms, batch, key):
-        rms = wm_lib.update_reward_rms(wm_cfg, rms, batch["reward"], rms == 0)
-        scale = wm_lib.reward_scale(wm_cfg, rms)
-
-        def loss(p):
-            value, (metrics, _) = world_model_loss(p, agent.wm, batch, key, scale)
-            return value, metrics
-
-        (value, metrics), grads = jax.value_and_grad(loss, has_aux=True)(params)
-        params, opt, _ = guarded_update(agent.wm_tx, grads, opt, params, value)
-        return params, opt, rms, metrics
+    update = memory_capacity.make_update(agent)  # Eq. 4's loss, the guarded Adam step
 
     @jax.jit
     def reward_mean(params, rms, batch, key):

@@ -126,7 +126,10 @@ def test_capacity_tiny_run_writes_records_plot_and_verdict(
         assert set(rec["probe_accuracy"]) == expected
     assert isinstance(data["verdict"], str)
     merged = capacity.merge([str(tmp_path / "memory_capacity.json")] * 2, tmp_path / "m", "cmd")
-    assert len(merged["records"]) == 4
+    assert len(merged["records"]) == 4 and len(merged["merged_from"]) == 2
+    # A merge of merges keeps every run, not one entry per merged file.
+    again = capacity.merge([str(tmp_path / "m" / "memory_capacity.json")] * 2, tmp_path / "n", "c")
+    assert len(again["merged_from"]) == 4 and again["merged_from"][0]["command"] is not None
 
 
 def test_capacity_verdict_names_the_cheapest_holder(capacity: ModuleType) -> None:
