@@ -32,8 +32,14 @@ MEASURED: dict[tuple[str, str], tuple[int, str]] = {
     ),
     ("cpu", "r2i/RepeatPrevious-Medium-v0"): (
         32_768,
-        "mean return 1.00 from 12,288 env steps on, to 32,768, seed 0, with the S3M sized for "
-        "its memory (benchmarks/results/long_memory/README.md, sized runs)",
+        "mean return 1.00 from 12,288 env steps on, to 32,768, seed 0, and 0.99 and 1.00 at "
+        "20,480 for seeds 1 and 2, with the S3M sized for its memory "
+        "(benchmarks/results/long_memory/README.md, sized runs)",
+    ),
+    ("cpu", "r2i/RepeatPrevious-Hard-v0"): (
+        40_960,
+        "mean return 0.90 at 32,768 and 0.97 at 36,864 and 40,960 env steps, seed 0, with the "
+        "S3M sized for its memory (benchmarks/results/long_memory/README.md, sized runs)",
     ),
     ("cpu", "r2i/RepeatPrevious-Easy-v0"): (
         30_000,

@@ -31,6 +31,8 @@ def test_default_budget_measured_then_suite_then_error() -> None:
     # The same task under a paper preset falls back to the suite's budget.
     assert budget_mod.default_budget("r2i/MemoryLength-10-v0", "small-memory")[0] == 5_000_000
     assert budget_mod.default_budget("r2i/RepeatPrevious-Hard-v0", "small-memory")[0] == 10**7
+    # On a CPU the default preset is cpu, with a budget measured for the sized S3M.
+    assert budget_mod.default_budget("r2i/RepeatPrevious-Hard-v0", "cpu")[0] == 40_960
     assert budget_mod.default_budget("r2i/MemoryMaze-9x9-v0", "medium-memory")[0] == 4 * 10**8
     assert budget_mod.default_budget("ALE/Pong-v5", "small")[0] == 400_000
     assert budget_mod.default_budget("dm_control/cartpole-swingup-v0", "small")[0] == 10**6
