@@ -20,7 +20,7 @@ Arrays: ``{"dtype": "float32", "shape": [...], "base64": "<C-order bytes>"}`` (n
 only); a dict of arrays for dict observations.
 
 Pytrees: :func:`tree_state_dict` names each leaf by its path, as a torch ``state_dict`` does
-(:func:`_tree_names`), and :func:`to_tensor` stores it bit-exactly; :func:`tree_from_state_dict`
+(:func:`tree_names`), and :func:`to_tensor` stores it bit-exactly; :func:`tree_from_state_dict`
 rebuilds the pytree, checking names, shapes and dtypes. :mod:`r2i_agent.model_file`
 documents the members and groups.
 """
@@ -200,7 +200,7 @@ def decode_entries(data: dict[str, Any]) -> dict[str, Any]:
 # --------------------------------------------------------------------------- pytrees <-> tensors
 
 
-def _tree_names(tree: Any) -> list[tuple[str, Any]]:
+def tree_names(tree: Any) -> list[tuple[str, Any]]:
     """``(name, leaf)`` per leaf, named like a torch state_dict (``params.Dense_0.kernel``)."""
     named = [
         (jax.tree_util.keystr(path, simple=True, separator="."), leaf)
@@ -251,8 +251,8 @@ def from_tensor(value: Any, like: Any, name: str) -> np.ndarray:
 
 
 def tree_state_dict(tree: Any) -> dict[str, th.Tensor]:
-    """A flat name -> tensor dict of a pytree (see :func:`_tree_names` for the names)."""
-    return {name: to_tensor(leaf) for name, leaf in _tree_names(tree)}
+    """A flat name -> tensor dict of a pytree (see :func:`tree_names` for the names)."""
+    return {name: to_tensor(leaf) for name, leaf in tree_names(tree)}
 
 
 def tree_from_state_dict(
@@ -267,7 +267,7 @@ def tree_from_state_dict(
     :param group: a name for error messages.
     :raises ValueError: naming the missing, unexpected or mismatched entries.
     """
-    named = _tree_names(template)
+    named = tree_names(template)
     names = [name for name, _ in named]
     prefix = f"{group}: " if group else ""
     if strict:

@@ -26,7 +26,7 @@ File format :data:`SAVE_FORMAT` = 2. A model file is SB3's zip with these member
     ``train_credit``, ``replay_records_loaded``: all that an exact resume needs;
 
   a tensor's name is its leaf's pytree path joined with dots, dict keys and sequence indices
-  as they are, as in a torch ``state_dict`` (``file_format._tree_names``). Dtypes torch cannot
+  as they are, as in a torch ``state_dict`` (``file_format.tree_names``). Dtypes torch cannot
   hold (bfloat16, unsigned ints wider than 8 bits) are stored bit-exactly as the signed int of
   the same width (``file_format.to_tensor``) and viewed back on load;
 * SB3's own ``pytorch_variables.pth`` (an empty dict: R2I has no torch variables),
@@ -66,11 +66,11 @@ from stable_baselines3.common.vec_env.patch_gym import _convert_space
 
 from r2i_agent import file_format, safe_pickle
 from r2i_agent.atomic import atomic_write
-from r2i_agent.build import loading
+from r2i_agent.build import loading, shared_agent
 from r2i_agent.checks import check_finite_tree
 from r2i_agent.config import R2IConfig, field_names
 from r2i_agent.environment import wrap_env
-from r2i_agent.file_format import tree_from_state_dict, tree_state_dict
+from r2i_agent.file_format import tree_from_state_dict, tree_names, tree_state_dict
 from r2i_agent.train import Learner
 
 if TYPE_CHECKING:
@@ -88,6 +88,8 @@ __all__ = [
     "ParameterGroup",
     "Saved",
     "check_archive",
+    "check_shapes",
+    "expected_shapes",
     "read",
     "restore",
     "set_parameters",
@@ -431,9 +433,11 @@ def restore(
             "(e.g. verbose, tensorboard_log, seed) or config fields (e.g. train_ratio)."
         )
     model.__dict__.update(attributes)
+    config = R2IConfig.from_dict(model._config_data)
     if config_updates:
-        config = R2IConfig.from_dict(model._config_data).override(**config_updates)
+        config = config.override(**config_updates)
         model._config_data = config.to_dict()
+    check_shapes(saved, config)  # before anything the config sizes is allocated
     model._setup_model(initialise=False)
     try:
         model.set_parameters(saved.params, exact_match=True)
@@ -443,6 +447,54 @@ def restore(
     if len(replay):  # a resumed replay_dir (after the file's counters were restored)
         model._adopt_replay(replay, repr(replay.directory))
     return model
+
+
+def expected_shapes(
+    config: R2IConfig, observation_space: Any, action_space: Any
+) -> dict[str, dict[str, tuple[int, ...]]]:
+    """``{group: {tensor name: shape}}`` that a model of ``config`` on these spaces saves,
+    from ``jax.eval_shape`` of its initialisation: nothing is allocated, however large the
+    config's sizes are."""
+    _, init = shared_agent(config, observation_space, action_space)
+    state = jax.eval_shape(init, jax.random.key(0))
+    key_data = jax.eval_shape(lambda: jax.random.key_data(jax.random.key(0)))
+    trees = {group: getattr(state, field) for group, field in _PARAM_FIELDS.items()}
+    trees["optimizer"] = {group: getattr(state, f) for group, f in _OPTIMIZER_FIELDS.items()}
+    trees["training_state"] = {
+        **{f: getattr(state, f) for f in _TRAINING_FIELDS},
+        "rng_key": key_data,
+        **{c: jax.ShapeDtypeStruct((), dtype) for c, dtype in _LEARNER_COUNTERS.items()},
+    }
+    return {
+        group: {name: tuple(leaf.shape) for name, leaf in tree_names(tree)}
+        for group, tree in trees.items()
+    }
+
+
+def check_shapes(saved: Saved, config: R2IConfig) -> None:
+    """``ValueError`` unless the file's tensors have exactly the names and shapes its own
+    config implies (:func:`expected_shapes`), checked before any model is built: a config
+    edited to claim sizes its tensors do not hold is refused without allocating them."""
+    data, name = saved.data, saved.name
+    expected = expected_shapes(config, data["observation_space"], data["action_space"])
+    for group, want in expected.items():
+        have = saved.params.get(group, {})
+        missing, unexpected = sorted(set(want) - set(have)), sorted(set(have) - set(want))
+        if missing or unexpected:
+            raise ValueError(
+                f"Cannot load R2I model from {name}: group {group!r} does not hold the tensors "
+                f"its config implies: missing {missing[:3]} ({len(missing)}), unexpected "
+                f"{unexpected[:3]} ({len(unexpected)}). The config and the tensors disagree: "
+                "the file is damaged or was edited."
+            )
+        for tensor, shape in want.items():
+            held = tuple(have[tensor].shape)
+            if held != shape:
+                raise ValueError(
+                    f"Cannot load R2I model from {name}: its config implies {group} tensor "
+                    f"{tensor!r} of shape {shape}, and the file holds {held}. The config and "
+                    "the tensors disagree: the file is damaged or was edited."
+                )
 
 
 def check_env(env: VecEnv, saved: Saved) -> None:

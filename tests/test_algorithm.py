@@ -739,7 +739,7 @@ def test_pytree_tensor_round_trip_is_exact() -> None:
     th.save(state_dict, buffer)
     buffer.seek(0)
     restored = tree_from_state_dict(tree, th.load(buffer, weights_only=True))
-    for (name, a), b in zip(file_format._tree_names(tree), jax.tree.leaves(restored)):
+    for (name, a), b in zip(file_format.tree_names(tree), jax.tree.leaves(restored)):
         a, b = np.asarray(a), np.asarray(b)
         assert a.dtype == b.dtype and a.shape == b.shape, name
         assert a.tobytes() == b.tobytes(), name

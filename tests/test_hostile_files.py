@@ -1,0 +1,84 @@
+"""Hostile model files (issue 33, item 1): the file's tensors are checked against the shapes its
+own config implies, with ``jax.eval_shape``, before any model is built, so a config edited to
+claim huge sizes is refused without allocating them."""
+
+from __future__ import annotations
+
+import json
+import pathlib
+import zipfile
+from collections.abc import Callable
+from typing import Any
+
+import pytest
+
+from r2i_agent import R2I, build, model_file
+
+SMALL = dict(units=16, deter=16, state_size=8, n_layers=1, stoch=4, classes=4,
+             encoder_units=16, decoder_units=16, head_units=16, actor_units=16)  # fmt: skip
+
+
+@pytest.fixture(scope="module")
+def saved(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
+    path = tmp_path_factory.mktemp("hostile") / "model.zip"
+    R2I("MemoryLength-10", preset="cpu", seed=0, **SMALL).save(path)
+    return path
+
+
+def _edited(source: pathlib.Path, target: pathlib.Path, edit: Callable[[dict], None]) -> Any:
+    """A copy of ``source`` whose ``data`` member's config ``edit`` changed in place."""
+    with zipfile.ZipFile(source) as zin, zipfile.ZipFile(target, "w") as zout:
+        for item in zin.infolist():
+            body = zin.read(item.filename)
+            if item.filename == "data":
+                data = json.loads(body)
+                edit(data["_config_data"])
+                body = json.dumps(data).encode()
+            zout.writestr(item, body)
+    return target
+
+
+def _never_built(*args: Any, **kwargs: Any) -> Any:
+    raise AssertionError("a model was built from a config its tensors do not hold")
+
+
+def test_a_config_claiming_huge_sizes_is_refused_before_anything_is_built(
+    saved: pathlib.Path, tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def huge(config: dict) -> None:
+        config["world_model"]["units"] = config["world_model"]["deter"] = 2**20
+
+    hostile = _edited(saved, tmp_path / "huge.zip", huge)
+    monkeypatch.setattr(build, "build_core", _never_built)
+    with pytest.raises(ValueError, match=r"its config implies world_model tensor '.*' of shape "
+                       r"\(\d{7}, 16\), and the file holds \(48, 16\)"):  # fmt: skip
+        R2I.load(hostile)
+
+
+def test_a_config_that_drops_tensors_is_refused_naming_the_group(
+    saved: pathlib.Path, tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    def fewer_layers(config: dict) -> None:  # one SSM layer less: its tensors are unexpected
+        config["world_model"]["ssm"]["n_layers"] = 0
+
+    def more_layers(config: dict) -> None:  # a layer more: the file misses its tensors
+        config["world_model"]["ssm"]["n_layers"] = 2
+
+    monkeypatch.setattr(build, "build_core", _never_built)
+    with pytest.raises(ValueError, match=r"group 'world_model' does not hold the tensors .*"
+                       r"missing \[.*layer_1.*\]"):  # fmt: skip
+        R2I.load(_edited(saved, tmp_path / "more.zip", more_layers))
+    with pytest.raises(ValueError):  # zero layers: refused by the config or by the shapes
+        R2I.load(_edited(saved, tmp_path / "fewer.zip", fewer_layers))
+
+
+def test_an_intact_file_passes_the_check_and_loads(saved: pathlib.Path) -> None:
+    saved_parts = model_file.read(saved)
+    config = R2I.load(saved).config
+    model_file.check_shapes(saved_parts, config)  # nothing raised
+    shapes = model_file.expected_shapes(
+        config, saved_parts.data["observation_space"], saved_parts.data["action_space"]
+    )
+    assert set(shapes) == set(model_file.PARAM_GROUPS)
+    for group, want in shapes.items():
+        assert {n: tuple(t.shape) for n, t in saved_parts.params[group].items()} == want
