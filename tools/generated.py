@@ -181,11 +181,13 @@ def memory_summary() -> str:
              f"model alone, scored on held-out RepeatPrevious-k sequences "
              f"([memory_capacity](benchmarks/results/memory_capacity/README.md)): "
              f"{capacity.verdict(records)}"]  # fmt: skip
-    by_task: dict[str, list[dict[str, Any]]] = {}
+    by_run: dict[tuple[str, str], list[dict[str, Any]]] = {}
     for path in sorted((RESULTS / "long_memory").glob("sized_*.json")):
         for r in json.loads(path.read_text(encoding="utf-8"))["records"]:
-            by_task.setdefault(r["task"], []).append(r)
-    for task, runs in by_task.items():
+            by_run.setdefault((r["task"], r["agent"]), []).append(r)
+    for (task, _), runs in sorted(
+        by_run.items(), key=lambda kv: (kv[0][0], kv[0][1] != "r2i-sized")
+    ):
         runs.sort(key=lambda r: r["seed"])
         size = runs[0]["resolved"]
         firsts = [next((p["env_steps"] for p in r["curve"] if p["mean_return"] >= 0.8), None)
@@ -195,11 +197,16 @@ def memory_summary() -> str:
         steps = ", ".join(f"{r['env_steps']:,}" for r in runs)
         first = ", ".join(f"{f:,}" if f else "never" for f in firsts)
         minutes = ", ".join(f"{r['wall_s'] / 60:.0f}" for r in runs)
+        if size["sequence_model"] == "s3m":
+            who = (f"The full agent with that S3M ({size['n_layers']} x P {size['state_size']} x "
+                   f"H {size['units']}, train_ratio {size['train_ratio']:g})")  # fmt: skip
+        else:
+            who = (f"The GRU of equal train-step cost (units = deter = {size['units']}, "
+                   f"[agent_cost](benchmarks/results/agent_cost/README.md))")  # fmt: skip
         parts.append(
-            f"The full agent with that S3M ({size['n_layers']} x P {size['state_size']} x "
-            f"H {size['units']}, train_ratio {size['train_ratio']:g}) on {task}, seed"
-            f"{'s' if len(runs) > 1 else ''} {seeds}: return {returns} after {steps} env "
-            f"steps, first at 0.8 or above at {first}, in {minutes} min on one core each."
+            f"{who} on {task}, seed{'s' if len(runs) > 1 else ''} {seeds}: return {returns} "
+            f"after {steps} env steps, first at 0.8 or above at {first}, in {minutes} min on "
+            "one core each."
         )
     parts.append(
         "Rows below without a size are the unsized cpu preset (2 x P64 x H128, "
