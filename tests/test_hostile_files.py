@@ -82,3 +82,46 @@ def test_an_intact_file_passes_the_check_and_loads(saved: pathlib.Path) -> None:
     assert set(shapes) == set(model_file.PARAM_GROUPS)
     for group, want in shapes.items():
         assert {n: tuple(t.shape) for n, t in saved_parts.params[group].items()} == want
+
+
+BOMB = r"""
+import resource, sys, zipfile
+from r2i_agent import R2I
+
+source, target = sys.argv[1], sys.argv[2]
+deflated = zipfile.ZIP_DEFLATED
+with zipfile.ZipFile(source) as zin, zipfile.ZipFile(target, "w", deflated) as zout:
+    for item in zin.infolist():
+        if item.filename == "world_model.pth":  # 1 GB of zeros, deflated to about 1 MB
+            with zout.open(item.filename, "w", force_zip64=True) as f:
+                zeros = bytes(1 << 24)
+                for _ in range(64):
+                    f.write(zeros)
+        else:
+            zout.writestr(item, zin.read(item.filename))
+before = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss
+try:
+    R2I.load(target)
+except ValueError as error:
+    print("REFUSED", error)
+print("GREW_MB", (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024)
+"""
+
+
+def test_a_zip_bomb_is_refused_before_it_is_decompressed(
+    saved: pathlib.Path, tmp_path: pathlib.Path
+) -> None:
+    """A member declaring 1 GB from about 1 MB compressed is refused by its declared sizes,
+    in a child process whose peak RSS grows by far less than the member would take."""
+    import subprocess
+    import sys
+
+    done = subprocess.run(
+        [sys.executable, "-c", BOMB, str(saved), str(tmp_path / "bomb.zip")],
+        capture_output=True, text=True, timeout=300,
+    )  # fmt: skip
+    assert done.returncode == 0, done.stderr[-3000:]
+    out = done.stdout
+    assert "REFUSED" in out and "'world_model.pth' declares 1,073,741,824 bytes" in out, out
+    grew = float(out.split("GREW_MB")[1])
+    assert grew < 500, out
