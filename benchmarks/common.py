@@ -47,6 +47,18 @@ class PlanError(ValueError):
 # --------------------------------------------------------------------------- machine
 
 
+# DreamerV3's world-model loss on the cpu preset's sizes (the cpu preset's departures undone:
+# heads on (z, h), a zero-initialised twohot reward head, KL_rep 0.1, KL_dyn into the model).
+PAPER_LOSS = {
+    "head_features": "output",
+    "reward_head": "twohot",
+    "reward_outscale": 0.0,
+    "reward_norm_floor": 0.0,
+    "rep_scale": 0.1,
+    "prior_stop_grad": False,
+}
+
+
 def _cpu_model() -> str:
     cpu = platform.processor() or "unknown"
     try:

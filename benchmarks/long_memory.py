@@ -51,15 +51,7 @@ TARGETS = {
     "Autoencode-Easy": 0.0,
     "MemoryLength-200": 0.8,
 }
-# DreamerV3's world-model loss on the cpu preset's sizes (the cpu preset's departures undone).
-PAPER_LOSS = {
-    "head_features": "output",
-    "reward_head": "twohot",
-    "reward_outscale": 0.0,
-    "reward_norm_floor": 0.0,
-    "rep_scale": 0.1,
-    "prior_stop_grad": False,
-}
+PAPER_LOSS = common.PAPER_LOSS
 R2I_CPU = {"preset": "cpu"}
 SIZED = {"train_ratio": 64.0}
 GRU_EQUAL_COST = {"units": 256, "deter": 256}

@@ -45,18 +45,8 @@ import memory_capacity  # noqa: E402
 
 # The cpu preset's sizes with the paper's (DreamerV3's) world-model loss; the cpu preset's own
 # loss changes are the overrides of CPU_LOSS.
-BASE = {
-    "batch_size": 8,
-    "batch_length": 32,
-    "model_lr": 1e-3,
-    "head_layers": 2,
-    "head_features": "output",
-    "reward_head": "twohot",
-    "reward_outscale": 0.0,
-    "reward_norm_floor": 0.0,
-    "rep_scale": 0.1,
-    "prior_stop_grad": False,
-}
+BASE = {"batch_size": 8, "batch_length": 32, "model_lr": 1e-3, "head_layers": 2,
+        **common.PAPER_LOSS}  # fmt: skip
 CPU_LOSS = {
     "head_features": "full",
     "reward_head": "symlog_mse",
