@@ -34,12 +34,12 @@ import gymnasium as gym
 import jax
 import jax.numpy as jnp
 import numpy as np
-from r2i_agent.envs.popgym.repeat_previous import RepeatPrevious
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import r2i_agent  # noqa: F401  (registers the envs)
 from r2i_agent.agent import Agent
 from r2i_agent.config import get_preset
+from r2i_agent.envs.popgym.repeat_previous import RepeatPrevious
 from r2i_agent.train import Learner, evaluate
 from r2i_agent.world_model import (
     WorldModel,

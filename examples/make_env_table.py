@@ -21,6 +21,7 @@ from collections import defaultdict
 import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
+
 from r2i_agent.envs import BundledEnv, bundled_envs
 
 EPISODES = 3

@@ -54,11 +54,11 @@ def compare(new, ref, old=None) -> dict:
 def one_step() -> dict:
     """One train step on 1 device and on 2 (batch sharded, parameters replicated)."""
     import gymnasium as gym
-    from r2i_agent.envs import resolve_env_id
 
     from r2i_agent import distributed
     from r2i_agent.agent import Agent
     from r2i_agent.config import get_preset
+    from r2i_agent.envs import resolve_env_id
 
     env = gym.make(resolve_env_id("MemoryLength-10"))
     config = get_preset("cpu").override(**SHAPE, **TINY)

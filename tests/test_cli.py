@@ -13,9 +13,9 @@ import sys
 from typing import Any
 
 import pytest
-from r2i_agent.envs import bundled_ids
 
 from r2i_agent import cli
+from r2i_agent.envs import bundled_ids
 
 TINY_SET = ["batch_size=2", "batch_length=8", "learning_starts=32", "train_ratio=16"]
 

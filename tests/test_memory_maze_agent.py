@@ -78,6 +78,7 @@ def test_predict_and_save_load_round_trip(trained, tmp_path):
 
 def test_default_preset_for_memory_maze():
     import gymnasium as gym
+
     from r2i_agent.envs.registration import resolve_env_id
 
     env = gym.make(resolve_env_id("MemoryMaze-9x9"))

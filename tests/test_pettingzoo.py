@@ -12,9 +12,10 @@ from gymnasium import spaces as gym_spaces
 
 pytest.importorskip("pettingzoo")
 from pettingzoo.test import parallel_api_test  # noqa: E402
+from stable_baselines3.common.vec_env import VecEnv  # noqa: E402
+
 from r2i_agent.envs.two_agent_memory import TwoAgentMemory  # noqa: E402
 from r2i_agent.wrappers.pettingzoo import MultiAgentPredictor, ParallelEnvToVecEnv  # noqa: E402
-from stable_baselines3.common.vec_env import VecEnv  # noqa: E402
 
 
 def test_two_agent_memory_api() -> None:

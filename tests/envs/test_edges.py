@@ -18,6 +18,8 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium import spaces
+
+import r2i_agent  # noqa: F401  (registers the ids)
 from r2i_agent.envs import bundled_ids
 from r2i_agent.envs._checks import (
     InvalidActionError,
@@ -29,8 +31,6 @@ from r2i_agent.envs._checks import (
 from r2i_agent.envs.popgym.cartpole import PositionOnlyCartPole
 from r2i_agent.envs.popgym.labyrinth import _MOVES, GOAL, WALL
 from r2i_agent.envs.registration import registered_ids
-
-import r2i_agent  # noqa: F401  (registers the ids)
 
 IDS = bundled_ids()
 BEFORE = re.escape("step() called before the first reset(); call reset() first.")

@@ -29,10 +29,10 @@ import pytest
 from gymnasium import spaces
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
-from r2i_agent.envs._checks import InvalidActionError, ResetNeededError, env_label
-from r2i_agent.envs.registration import registered_ids
 
 import r2i_agent  # noqa: F401  (registers the ids)
+from r2i_agent.envs._checks import InvalidActionError, ResetNeededError, env_label
+from r2i_agent.envs.registration import registered_ids
 
 IDS = registered_ids()
 MAZE, DMC, ATARI = "r2i/MemoryMaze-", "r2i/dmc-", "r2i/atari-"

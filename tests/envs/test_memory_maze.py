@@ -11,9 +11,9 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import pytest
-from r2i_agent.envs import memory_maze as mm
 
 import r2i_agent  # noqa: F401  (registers the ids)
+from r2i_agent.envs import memory_maze as mm
 
 pytest.importorskip("dm_control")
 if __import__("importlib.util").util.find_spec("memory_maze") is None:

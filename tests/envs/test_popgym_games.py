@@ -20,6 +20,7 @@ import gymnasium as gym
 import numpy as np
 import pytest
 from gymnasium.utils.env_checker import check_env
+
 from r2i_agent.envs.popgym.cartpole import VelocityOnlyCartPole
 from r2i_agent.envs.registration import POPGYM_FAMILIES
 

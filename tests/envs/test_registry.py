@@ -20,8 +20,10 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 import pytest
-import r2i_agent.envs
 from gymnasium import spaces
+
+import r2i_agent
+import r2i_agent.envs
 from r2i_agent.envs import bundled_envs, bundled_ids, resolve_env_id
 from r2i_agent.envs.registration import (
     DISCOUNTING_DELAYS,
@@ -30,8 +32,6 @@ from r2i_agent.envs.registration import (
     MEMORY_SIZES,
     POPGYM_FAMILIES,
 )
-
-import r2i_agent
 
 IDS = bundled_ids()
 LEVELS = ("Easy", "Medium", "Hard")
