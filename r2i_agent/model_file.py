@@ -71,6 +71,7 @@ from r2i_agent.checks import check_finite_tree
 from r2i_agent.config import R2IConfig, field_names
 from r2i_agent.environment import wrap_env
 from r2i_agent.file_format import tree_from_state_dict, tree_names, tree_state_dict
+from r2i_agent.limits import oversized_member
 from r2i_agent.train import Learner
 
 if TYPE_CHECKING:
@@ -207,16 +208,6 @@ def with_suffix(path: str | os.PathLike[str], suffix: str) -> str:
     return text if pathlib.Path(text).suffix else text + suffix
 
 
-# A member may expand to this many times its compressed size plus MAX_SLACK bytes. R2I writes
-# the tensors stored (1x) and the JSON deflated (about 5-20x); a zip bomb reaches 1000x.
-MAX_EXPANSION = 100
-MAX_SLACK = 1 << 20
-
-
-def _max_member_size(info: zipfile.ZipInfo) -> int:
-    return MAX_EXPANSION * info.compress_size + MAX_SLACK
-
-
 def check_archive(path: Any) -> Any:
     """Check that ``path`` is an intact zip written by ``R2I.save``; return what to read.
 
@@ -241,7 +232,7 @@ def check_archive(path: Any) -> Any:
             members = archive.namelist()
             # Declared sizes first: nothing is decompressed (not even by the CRC check) for a
             # member that claims to expand past the bound (a zip bomb).
-            inflated = [i for i in archive.infolist() if i.file_size > _max_member_size(i)]
+            inflated = oversized_member(archive)
             corrupt = None if inflated else archive.testzip()
             data_text = None if inflated or "data" not in members else archive.read("data")
     except (zipfile.BadZipFile, EOFError, OSError, ValueError) as error:
@@ -252,13 +243,7 @@ def check_archive(path: Any) -> Any:
         if position is not None:
             source.seek(position)
     if inflated:
-        info = inflated[0]
-        raise ValueError(
-            f"{problem}: member {info.filename!r} declares {info.file_size:,} bytes "
-            f"uncompressed from {info.compress_size:,} compressed, more than R2I reads "
-            f"({MAX_EXPANSION}x its compressed size plus {MAX_SLACK:,} bytes): a zip bomb, "
-            "or a damaged file."
-        )
+        raise ValueError(f"{problem}: {inflated}.")
     if corrupt is not None:
         raise ValueError(f"{problem}: member {corrupt!r} is corrupt (its CRC check fails).")
     if data_text is None:

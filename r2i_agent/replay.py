@@ -28,6 +28,7 @@ from typing import Any
 import numpy as np
 
 from r2i_agent.atomic import atomic_write
+from r2i_agent.limits import oversized_array
 from r2i_agent.replay_disk import DEFAULT_CHUNK_SIZE, DiskStore, read_meta_file
 
 __all__ = ["SequenceReplay"]
@@ -569,6 +570,9 @@ class SequenceReplay:
         if not os.path.exists(path):
             raise FileNotFoundError(f"replay file not found: {path!r}")
         try:
+            bounded = oversized_array(path)  # headers read alone: nothing allocated yet
+            if bounded is not None:
+                raise ValueError(bounded)
             with np.load(path, allow_pickle=False) as npz:
                 if not isinstance(npz, np.lib.npyio.NpzFile):
                     raise ValueError("not an .npz archive")

@@ -125,3 +125,36 @@ def test_a_zip_bomb_is_refused_before_it_is_decompressed(
     assert "REFUSED" in out and "'world_model.pth' declares 1,073,741,824 bytes" in out, out
     grew = float(out.split("GREW_MB")[1])
     assert grew < 500, out
+
+
+def test_a_replay_whose_array_header_claims_huge_shapes_is_refused(tmp_path: pathlib.Path) -> None:
+    """An ``.npz`` member whose ``.npy`` header declares terabytes is refused by its header
+    alone, naming the member and the shape; an intact replay file still loads."""
+    import io
+
+    import numpy as np
+
+    from r2i_agent.replay import SequenceReplay
+
+    replay = SequenceReplay(64, 1, seed=0)
+    for t in range(8):
+        replay.add_env(0, {"obs": np.full(3, t, np.float32), "reward": np.float32(t),
+                           "is_first": t == 0, "is_last": False, "is_terminal": False,
+                           "action": np.int64(0)})  # fmt: skip
+    good = tmp_path / "good.npz"
+    replay.save(good)
+    assert len(SequenceReplay.load(good)) == len(replay)
+    header = io.BytesIO()
+    np.lib.format.write_array_header_1_0(
+        header, {"descr": "<f4", "fortran_order": False, "shape": (10**9, 10**4)}
+    )
+    hostile = tmp_path / "hostile.npz"
+    with zipfile.ZipFile(good) as zin, zipfile.ZipFile(hostile, "w") as zout:
+        for item in zin.infolist():
+            body = zin.read(item.filename)
+            if item.filename == "data_0000.npy":
+                body = header.getvalue() + bytes(64)
+            zout.writestr(item, body)
+    with pytest.raises(ValueError, match=r"'data_0000\.npy' declares an array \(1000000000, "
+                       r"10000\) of float32 \(40,000,000,000,000 bytes\)"):  # fmt: skip
+        SequenceReplay.load(hostile)
