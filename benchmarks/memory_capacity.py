@@ -166,6 +166,13 @@ def record(obs, action, reward, first, last, terminal, answer, lag) -> dict[str,
 def paid_answer(batch: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     """(the answer paid at step t, whether it counts): the reward r_t pays a_{t-1} against
     ``answer[t-1]``; it counts where that answer was shown inside the window and episode."""
+    paid, valid, _ = paid_answer_lag(batch)
+    return paid, valid
+
+
+def paid_answer_lag(batch: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`paid_answer` and the lag from the obs that showed the answer paid at t to t
+    (``answer_lag[t-1] + 1``; -1 where nothing is paid)."""
     answer, lag, first = batch["answer"], batch["answer_lag"], batch["is_first"]
     paid = np.full(answer.shape, -1)
     paid[:, 1:] = np.where(first[:, 1:], -1, answer[:, :-1])
@@ -174,7 +181,46 @@ def paid_answer(batch: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
     episode = np.cumsum(first, 1)
     idx = np.clip(shown, 0, None)
     same = np.take_along_axis(episode, idx, 1) == episode
-    return paid, (paid >= 0) & (shown >= 0) & same
+    valid = (paid >= 0) & (shown >= 0) & same
+    paid_lag = np.full(answer.shape, -1)
+    paid_lag[:, 1:] = lag[:, :-1] + 1
+    return paid, valid, np.where(valid, paid_lag, -1)
+
+
+# Lag bins for the scores by lag: [1, 2), [2, 4), ..., [64, 128), [128, 256).
+LAG_EDGES = [1, 2, 4, 8, 16, 32, 64, 128, 256]
+
+
+def by_lag(
+    lags: tuple[np.ndarray, np.ndarray],
+    predicted: np.ndarray,
+    reward: np.ndarray,
+    parts: tuple[dict[str, np.ndarray], dict[str, np.ndarray]],
+    targets: tuple[np.ndarray, np.ndarray],
+) -> list[dict[str, Any]]:
+    """Balanced reward accuracy and the probe of the answer from h, per lag bin (a probe per
+    bin, fitted on the train rows of that bin): where a task's lag varies (Autoencode: 2j + 1 at
+    playback step j), this says which lags the world model holds. ``lags``, ``parts`` and
+    ``targets`` are (train, held-out) pairs; ``predicted`` and ``reward`` are held-out."""
+    rows = []
+    for low, high in zip(LAG_EDGES[:-1], LAG_EDGES[1:]):
+        train_in = (lags[0] >= low) & (lags[0] < high)
+        test_in = (lags[1] >= low) & (lags[1] < high)
+        if test_in.sum() < 8 or train_in.sum() < 8:
+            continue
+        probe = memory_scores.ridge_probe(
+            parts[0]["h"][train_in], targets[0][train_in], parts[1]["h"][test_in],
+            targets[1][test_in], 4,
+        )  # fmt: skip
+        rows.append({
+            "lags": [low, high - 1],
+            "scored_steps": int(test_in.sum()),
+            "reward_accuracy": memory_scores.balanced_accuracy(
+                predicted[test_in], reward[test_in], np.ones(int(test_in.sum()), bool)
+            ),
+            "probe_h": probe,
+        })  # fmt: skip
+    return rows
 
 
 # ---------------------------------------------------------------- model
@@ -251,23 +297,25 @@ def score(readout, params, rms, probe_train: list[dict], heldout: list[dict]) ->
     """Balanced reward accuracy on ``heldout`` and probe accuracies fitted on ``probe_train``."""
     gathered = []
     for batches in (probe_train, heldout):
-        parts, targets, predicted, rewards, masks = [], [], [], [], []
+        parts, targets, predicted, rewards, lags = [], [], [], [], []
         for batch in batches:
             post, pred = jax.device_get(readout(params, rms, model_batch(batch)))
-            paid, valid = paid_answer(batch)
+            paid, valid, lag = paid_answer_lag(batch)
             state = memory_scores.state_parts(post)
             parts.append({n: p[valid] for n, p in state.items()})
             targets.append(paid[valid])
             predicted.append(pred[valid])
             rewards.append(batch["reward"][valid])
-            masks.append(valid)
+            lags.append(lag[valid])
         join = {n: np.concatenate([p[n] for p in parts]) for n in parts[0]}
         gathered.append((join, np.concatenate(targets), np.concatenate(predicted),
-                         np.concatenate(rewards)))  # fmt: skip
-    (train_parts, train_y, train_pred, train_reward), (test_parts, test_y, predicted, reward) = (
-        gathered
-    )
+                         np.concatenate(rewards), np.concatenate(lags)))  # fmt: skip
+    train_parts, train_y, train_pred, train_reward, train_lag = gathered[0]
+    test_parts, test_y, predicted, reward, test_lag = gathered[1]
     return {
+        "by_lag": by_lag(
+            (train_lag, test_lag), predicted, reward, (train_parts, test_parts), (train_y, test_y)
+        ),  # fmt: skip
         "reward_accuracy": memory_scores.balanced_accuracy(
             predicted, reward, np.ones_like(reward, bool)
         ),
@@ -449,9 +497,22 @@ def verdict(records: list[dict]) -> str:
             f"grows by 2 at every playback step): `{r['config']}` after {r['updates']} updates "
             f"scores {r['reward_accuracy']:.3f} balanced on held-out and "
             f"{r['train_reward_accuracy']:.3f} on its train windows, with the answer probed at "
-            f"{best:.3f} from its best part (chance 0.25): the world model does not learn the "
-            f"reward, so the cap there is {where}, before the actor."
+            f"{best:.3f} from its best part (chance 0.25): "
+            + (
+                f"the world model does not learn the reward, so the cap there is {where}, "
+                "before the actor."
+                if r["reward_accuracy"] < TARGET
+                else "the world model learns the reward."
+            )
         )
+        if r.get("by_lag"):
+            bins = "; ".join(
+                f"lag {b['lags'][0]}" + (f"-{b['lags'][1]}" if b["lags"][1] > b["lags"][0] else "")
+                + f": {b['reward_accuracy']:.2f} (probe of h {b['probe_h']:.2f})"
+                for b in r["by_lag"]
+            )  # fmt: skip
+            lines.append(f"By the answer's lag, balanced accuracy after {r['updates']} updates: "
+                         f"{bins}.")  # fmt: skip
     seeds = sorted({len(v["reward_accuracy"]) for v in summary(records).values()})
     lines.append(f"Seeds per row: {', '.join(map(str, seeds))} (the table lists each).")
     return " ".join(lines) or "No k = 32 or k = 64 record yet."

@@ -168,3 +168,28 @@ def test_agent_cost_compares_the_sized_s3m_with_grus_on_its_batch() -> None:
         assert gru.world_model.units == gru.world_model.deter == int(name.split("-")[1])
         assert (gru.batch_size, gru.batch_length, gru.train_ratio) == (
             s3m.batch_size, s3m.batch_length, s3m.train_ratio)  # fmt: skip
+
+
+def test_scores_by_lag_find_the_lags_a_model_holds(capacity: ModuleType) -> None:
+    """A model right on every lag-1 step and at chance elsewhere scores 1.0 in the [1, 1] bin
+    and about 0.5 in the others; the probe of h reads the answer only where h holds it."""
+    rng = np.random.default_rng(0)
+    n = 4000
+    lag = rng.choice([1, 3, 5, 41, 43], n)
+    answer = rng.integers(4, size=n)
+    reward = np.where(rng.random(n) < 0.5, 1.0, -1.0)
+    predicted = np.where(lag == 1, reward, rng.choice([1.0, -1.0], n))
+    h = rng.normal(size=(n, 6))
+    h[lag == 1, :4] += 4 * np.eye(4)[answer[lag == 1]]  # the answer is in h only at lag 1
+    half = n // 2
+    rows = capacity.by_lag(
+        (lag[:half], lag[half:]), predicted[half:], reward[half:],
+        ({"h": h[:half]}, {"h": h[half:]}), (answer[:half], answer[half:]),
+    )  # fmt: skip
+    bins = {tuple(r["lags"]): r for r in rows}
+    assert set(bins) == {(1, 1), (2, 3), (4, 7), (32, 63)}
+    assert bins[(1, 1)]["reward_accuracy"] == 1.0 and bins[(1, 1)]["probe_h"] > 0.95
+    for key in ((2, 3), (4, 7), (32, 63)):
+        assert abs(bins[key]["reward_accuracy"] - 0.5) < 0.1
+        assert bins[key]["probe_h"] < 0.4
+    assert sum(r["scored_steps"] for r in rows) == n - half
