@@ -24,9 +24,14 @@ Scores after each count in ``--updates``:
 * ``reward_accuracy``: balanced accuracy of the predicted reward's sign on held-out rewarded
   steps whose answer was shown inside the window (``memory_scores.balanced_accuracy``; 0.5
   is chance);
-* ``probe_accuracy``: held-out linear-probe accuracy of the answer paid at step t (o_{t-k} on
-  RepeatPrevious) from each part of the posterior state s_t (z, h, and x per SSM layer),
-  fitted on train windows (``memory_scores.ridge_probe``; 0.25 is chance);
+* ``probe_next_accuracy``: held-out linear-probe accuracy of the answer the *next* action
+  a_t must name (o_{t-k+1} on RepeatPrevious) from each part of the posterior state s_t (z, h,
+  and x per SSM layer), fitted on train windows (``memory_scores.ridge_probe``; 0.25 is
+  chance). This is what the actor needs from s_t, and s_t holds nothing of a_t;
+* ``probe_accuracy`` (records before this field existed have only it): the same for the answer
+  paid at step t, which a_{t-1} names half the time under this behaviour policy. A part that
+  holds a_{t-1} (h and x do; z does not) reads it at 0.5 without any memory, so 0.5, not 0.25,
+  is its chance;
 * ``train_reward_accuracy``: the balanced accuracy on train windows (memorising shows as a
   train score far above the held-out one);
 * ``s_per_update`` (one core: run it under ``taskset -c N``) and ``flops_per_update`` (XLA's
@@ -187,26 +192,41 @@ def paid_answer_lag(batch: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarra
     return paid, valid, np.where(valid, paid_lag, -1)
 
 
+def next_answer(batch: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """(the answer a_t must name, whether it counts, its lag from the obs that showed it to
+    t): it counts where the answer is paid and was shown inside the window and episode. The
+    probe's target: s_t holds o_t and a_{t-1}, nothing of a_t."""
+    answer, lag, first = batch["answer"], batch["answer_lag"], batch["is_first"]
+    shown = np.arange(answer.shape[1])[None] - lag
+    episode = np.cumsum(first, 1)
+    same = np.take_along_axis(episode, np.clip(shown, 0, answer.shape[1] - 1), 1) == episode
+    valid = (answer >= 0) & (shown >= 0) & same
+    return answer, valid, np.where(valid, lag, -1)
+
+
 # Lag bins for the scores by lag: [1, 2), [2, 4), ..., [64, 128), [128, 256).
 LAG_EDGES = [1, 2, 4, 8, 16, 32, 64, 128, 256]
 
 
 def by_lag(
-    lags: tuple[np.ndarray, np.ndarray],
+    paid_lag: np.ndarray,
     predicted: np.ndarray,
     reward: np.ndarray,
+    lags: tuple[np.ndarray, np.ndarray],
     parts: tuple[dict[str, np.ndarray], dict[str, np.ndarray]],
     targets: tuple[np.ndarray, np.ndarray],
 ) -> list[dict[str, Any]]:
-    """Balanced reward accuracy and the probe of the answer from h, per lag bin (a probe per
-    bin, fitted on the train rows of that bin): where a task's lag varies (Autoencode: 2j + 1 at
-    playback step j), this says which lags the world model holds. ``lags``, ``parts`` and
-    ``targets`` are (train, held-out) pairs; ``predicted`` and ``reward`` are held-out."""
+    """Per lag bin: the balanced reward accuracy of held-out steps whose paid answer has that
+    lag (``paid_lag``, ``predicted``, ``reward``), and the probe from h of the next answer at
+    that lag (a probe per bin, fitted on the train rows of that bin; ``lags``, ``parts`` and
+    ``targets`` are (train, held-out) pairs of :func:`next_answer` rows). Where a task's lag
+    varies (Autoencode: 2j + 1 at playback step j), this says which lags the model holds."""
     rows = []
     for low, high in zip(LAG_EDGES[:-1], LAG_EDGES[1:]):
+        paid_in = (paid_lag >= low) & (paid_lag < high)
         train_in = (lags[0] >= low) & (lags[0] < high)
         test_in = (lags[1] >= low) & (lags[1] < high)
-        if test_in.sum() < 8 or train_in.sum() < 8:
+        if paid_in.sum() < 8 or test_in.sum() < 8 or train_in.sum() < 8:
             continue
         probe = memory_scores.ridge_probe(
             parts[0]["h"][train_in], targets[0][train_in], parts[1]["h"][test_in],
@@ -214,11 +234,12 @@ def by_lag(
         )  # fmt: skip
         rows.append({
             "lags": [low, high - 1],
-            "scored_steps": int(test_in.sum()),
+            "scored_steps": int(paid_in.sum()),
             "reward_accuracy": memory_scores.balanced_accuracy(
-                predicted[test_in], reward[test_in], np.ones(int(test_in.sum()), bool)
+                predicted[paid_in], reward[paid_in], np.ones(int(paid_in.sum()), bool)
             ),
             "probe_h": probe,
+            "probe_steps": int(test_in.sum()),
         })  # fmt: skip
     return rows
 
@@ -297,33 +318,52 @@ def score(readout, params, rms, probe_train: list[dict], heldout: list[dict]) ->
     """Balanced reward accuracy on ``heldout`` and probe accuracies fitted on ``probe_train``."""
     gathered = []
     for batches in (probe_train, heldout):
-        parts, targets, predicted, rewards, lags = [], [], [], [], []
+        keys = ("parts", "y", "pred", "reward", "lag", "next_parts", "next_y", "next_lag")
+        rows: dict[str, list] = {k: [] for k in keys}
         for batch in batches:
             post, pred = jax.device_get(readout(params, rms, model_batch(batch)))
-            paid, valid, lag = paid_answer_lag(batch)
             state = memory_scores.state_parts(post)
-            parts.append({n: p[valid] for n, p in state.items()})
-            targets.append(paid[valid])
-            predicted.append(pred[valid])
-            rewards.append(batch["reward"][valid])
-            lags.append(lag[valid])
-        join = {n: np.concatenate([p[n] for p in parts]) for n in parts[0]}
-        gathered.append((join, np.concatenate(targets), np.concatenate(predicted),
-                         np.concatenate(rewards), np.concatenate(lags)))  # fmt: skip
-    train_parts, train_y, train_pred, train_reward, train_lag = gathered[0]
-    test_parts, test_y, predicted, reward, test_lag = gathered[1]
+            paid, valid, lag = paid_answer_lag(batch)
+            rows["parts"].append({n: p[valid] for n, p in state.items()})
+            rows["y"].append(paid[valid])
+            rows["pred"].append(pred[valid])
+            rows["reward"].append(batch["reward"][valid])
+            rows["lag"].append(lag[valid])
+            upcoming, counts, ahead = next_answer(batch)
+            rows["next_parts"].append({n: p[counts] for n, p in state.items()})
+            rows["next_y"].append(upcoming[counts])
+            rows["next_lag"].append(ahead[counts])
+        joined: dict[str, Any] = {}
+        for key, values in rows.items():
+            if key.endswith("parts"):
+                joined[key] = {n: np.concatenate([v[n] for v in values]) for n in values[0]}
+            else:
+                joined[key] = np.concatenate(values)
+        gathered.append(joined)
+    train, test = gathered
+    reward = test["reward"]
     return {
-        "by_lag": by_lag(
-            (train_lag, test_lag), predicted, reward, (train_parts, test_parts), (train_y, test_y)
-        ),  # fmt: skip
         "reward_accuracy": memory_scores.balanced_accuracy(
-            predicted, reward, np.ones_like(reward, bool)
+            test["pred"], reward, np.ones_like(reward, bool)
         ),
         # The same on windows of the train data: far above the held-out score is memorising.
         "train_reward_accuracy": memory_scores.balanced_accuracy(
-            train_pred, train_reward, np.ones_like(train_reward, bool)
+            train["pred"], train["reward"], np.ones_like(train["reward"], bool)
         ),
-        "probe_accuracy": memory_scores.probe_parts(train_parts, train_y, test_parts, test_y, 4),
+        "probe_next_accuracy": memory_scores.probe_parts(
+            train["next_parts"], train["next_y"], test["next_parts"], test["next_y"], 4
+        ),
+        "probe_accuracy": memory_scores.probe_parts(
+            train["parts"], train["y"], test["parts"], test["y"], 4
+        ),
+        "by_lag": by_lag(
+            test["lag"],
+            test["pred"],
+            reward,
+            (train["next_lag"], test["next_lag"]),
+            (train["next_parts"], test["next_parts"]),
+            (train["next_y"], test["next_y"]),
+        ),  # fmt: skip
         "scored_steps": int(len(reward)),
     }
 
@@ -414,9 +454,8 @@ def summary(records: list[dict]) -> dict[tuple[str, str, int], dict[str, Any]]:
         key: {
             "model": recs[0]["model"],
             "reward_accuracy": [r["reward_accuracy"] for r in recs],
-            "best_probe": float(
-                np.mean([max(v for n, v in r["probe_accuracy"].items()) for r in recs])
-            ),  # fmt: skip
+            "best_probe": float(np.mean([max(probe_of(r)[:2]) for r in recs])),
+            "probe_next": all("probe_next_accuracy" in r for r in recs),
             "s_per_update": float(np.mean([r["s_per_update"] for r in recs])),
             "gflop": float(np.mean([r["flops_per_update"] or 0.0 for r in recs])) / 1e9,
             "seeds": len(recs),
@@ -445,6 +484,19 @@ def cheapest(records: list[dict], task: str, model: str, threshold: float = TARG
         return None
     s, by, config, seeds = min(held)
     return config, s, by, seeds
+
+
+def probe_of(rec: dict) -> tuple[float, float, str]:
+    """(best part's probe, all parts', how to read them) of a record: the next answer's probe
+    where the record has it (chance 0.25), else the paid answer's (h and x hold a_{t-1}, which
+    names it half the time, so their chance is 0.5)."""
+    if "probe_next_accuracy" in rec:
+        probes, text = rec["probe_next_accuracy"], "of the answer a_t must name (chance 0.25)"
+    else:
+        probes = rec["probe_accuracy"]
+        text = ("of the answer paid at t (chance 0.5 for h and x, which hold a_(t-1); this "
+                "record predates the next-answer probe)")  # fmt: skip
+    return max(v for n, v in probes.items() if n != "all"), probes.get("all", 0.0), text
 
 
 def verdict(records: list[dict]) -> str:
@@ -479,25 +531,25 @@ def verdict(records: list[dict]) -> str:
     cpu = [r for r in final(records) if r["config"] == "s3m-cpu" and r["task"] == "repeat32"]
     if cpu:
         r = cpu[0]
-        best = max(v for n, v in r["probe_accuracy"].items() if n != "all")
+        best, every, text = probe_of(r)
         state = "the state (no part of it holds the answer either)" if best < 0.9 else (
             "the read-out (the probe succeeds where the reward head fails)")  # fmt: skip
         lines.append(
             f"The cpu preset's S3M at k = 32 after {r['updates']} updates: balanced accuracy "
-            f"{r['reward_accuracy']:.3f}, best linear probe of o_(t-k) {best:.3f} "
-            f"(all parts: {r['probe_accuracy']['all']:.3f}; chance 0.25), so its cap is {state}."
+            f"{r['reward_accuracy']:.3f}, best linear probe {text} {best:.3f} "
+            f"(all parts: {every:.3f}), so its cap is {state}."
         )
     for r in final(records):
         if r["task"] != "autoencode":
             continue
-        best = max(v for n, v in r["probe_accuracy"].items() if n != "all")
+        best, _, text = probe_of(r)
         where = "the read-out" if best >= 0.9 else "the state and its read-out"
         lines.append(
             f"Autoencode-Easy (52 suits held, named back in reverse, so the lag to the answer "
             f"grows by 2 at every playback step): `{r['config']}` after {r['updates']} updates "
             f"scores {r['reward_accuracy']:.3f} balanced on held-out and "
-            f"{r['train_reward_accuracy']:.3f} on its train windows, with the answer probed at "
-            f"{best:.3f} from its best part (chance 0.25): "
+            f"{r['train_reward_accuracy']:.3f} on its train windows; its best part's probe "
+            f"{text} is {best:.3f}: "
             + (
                 f"the world model does not learn the reward, so the cap there is {where}, "
                 "before the actor."
@@ -511,7 +563,8 @@ def verdict(records: list[dict]) -> str:
                 + f": {b['reward_accuracy']:.2f} (probe of h {b['probe_h']:.2f})"
                 for b in r["by_lag"]
             )  # fmt: skip
-            lines.append(f"By the answer's lag, balanced accuracy after {r['updates']} updates: "
+            lines.append(f"By the answer's lag, balanced accuracy after {r['updates']} updates "
+                         f"(and the probe from h of the next answer at that lag, chance 0.25): "
                          f"{bins}.")  # fmt: skip
     seeds = sorted({len(v["reward_accuracy"]) for v in summary(records).values()})
     lines.append(f"Seeds per row: {', '.join(map(str, seeds))} (the table lists each).")
@@ -525,9 +578,14 @@ def table(records: list[dict]) -> str:
             "|---|---|---|---|---|---|---|---|---|---|"]  # fmt: skip
     for (config, task, updates), row in summary(records).items():
         accs = ", ".join(f"{a:.3f}" for a in row["reward_accuracy"])
+        mark = "" if row["probe_next"] else " *"
         rows.append(f"| {config} | {row['model']} | {task} | {task_k(task)} | {updates} | "
-                    f"{row['seeds']} | {accs} | {row['best_probe']:.3f} | "
+                    f"{row['seeds']} | {accs} | {row['best_probe']:.3f}{mark} | "
                     f"{row['s_per_update']:.3f} | {row['gflop']:.1f} |")  # fmt: skip
+    if any(not row["probe_next"] for row in summary(records).values()):
+        rows += ["", "Best probe: of the answer a_t must name (chance 0.25); * of the answer paid "
+                 "at t, in records before that probe existed: h and x hold a_(t-1), which names "
+                 "it half the time under the behaviour policy, so 0.5 is chance."]  # fmt: skip
     return "\n".join(rows)
 
 

@@ -183,7 +183,7 @@ def test_scores_by_lag_find_the_lags_a_model_holds(capacity: ModuleType) -> None
     h[lag == 1, :4] += 4 * np.eye(4)[answer[lag == 1]]  # the answer is in h only at lag 1
     half = n // 2
     rows = capacity.by_lag(
-        (lag[:half], lag[half:]), predicted[half:], reward[half:],
+        lag[half:], predicted[half:], reward[half:], (lag[:half], lag[half:]),
         ({"h": h[:half]}, {"h": h[half:]}), (answer[:half], answer[half:]),
     )  # fmt: skip
     bins = {tuple(r["lags"]): r for r in rows}
@@ -193,3 +193,33 @@ def test_scores_by_lag_find_the_lags_a_model_holds(capacity: ModuleType) -> None
         assert abs(bins[key]["reward_accuracy"] - 0.5) < 0.1
         assert bins[key]["probe_h"] < 0.4
     assert sum(r["scored_steps"] for r in rows) == n - half
+
+
+def test_the_next_answer_probe_does_not_read_the_last_action(capacity: ModuleType) -> None:
+    """Under the coin-flip oracle, a_{t-1} names the answer paid at t half the time, so a probe
+    of that answer from one-hot(a_{t-1}) scores about 0.5 with no memory at all; the answer a_t
+    must name is read from it at chance (0.25), and it is o_{t-k+1} on RepeatPrevious."""
+    scores = load_benchmark("memory_scores")
+    replay = capacity.collect("repeat8", 3000, seed=5)
+    batches = [replay.sample(8, 128) for _ in range(8)]
+    rows = {"paid": ([], []), "next": ([], [])}
+    for batch in batches:
+        previous = np.zeros_like(batch["action"])
+        previous[:, 1:] = batch["action"][:, :-1]
+        feature = np.eye(4)[previous]
+        paid, valid = capacity.paid_answer(batch)
+        upcoming, counts, lag = capacity.next_answer(batch)
+        assert np.all(lag[counts] == 7)
+        r, c = np.nonzero(counts)
+        assert np.array_equal(batch["obs"][r, c - 7], upcoming[r, c])
+        rows["paid"][0].append(feature[valid])
+        rows["paid"][1].append(paid[valid])
+        rows["next"][0].append(feature[counts])
+        rows["next"][1].append(upcoming[counts])
+    probes = {}
+    for name, (x, y) in rows.items():
+        x, y = np.concatenate(x), np.concatenate(y)
+        half = len(y) // 2
+        probes[name] = scores.ridge_probe(x[:half], y[:half], x[half:], y[half:], 4)
+    assert 0.45 < probes["paid"] < 0.6, probes
+    assert probes["next"] < 0.32, probes
