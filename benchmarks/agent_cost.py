@@ -7,7 +7,7 @@ steps each), so that every config sees the same machine load. Reports each confi
 seconds per train step, XLA's FLOPs per step, and the GRU width whose cost is nearest the
 S3M's (``equal_cost``).
 
-    python benchmarks/agent_cost.py [--env r2i/RepeatPrevious-Medium-v0] [--rounds 3]
+    python -m benchmarks.agent_cost [--env r2i/RepeatPrevious-Medium-v0] [--rounds 3]
                                     [--steps 5] [--gru 128,256,384,512] [--out DIR]
 
 writes ``<out>/agent_cost.json`` and ``.png``. Run it pinned to one core (``taskset -c N``).
@@ -18,19 +18,17 @@ from __future__ import annotations
 import argparse
 import os
 import pathlib
-import sys
 import time
 from typing import Any
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-import common  # noqa: E402
 import gymnasium as gym  # noqa: E402
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
 import r2i_agent  # noqa: E402, F401  (registers the envs)
+from benchmarks import harness  # noqa: E402
 from r2i_agent.agent import Agent  # noqa: E402
 from r2i_agent.config import get_preset  # noqa: E402
 
@@ -89,8 +87,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--env", default="r2i/RepeatPrevious-Medium-v0")
     parser.add_argument("--rounds", type=int, default=3)
     parser.add_argument("--steps", type=int, default=5, help="timed train steps per round")
-    parser.add_argument("--gru", type=common.comma_list, default=["128", "256", "384", "512"])
-    parser.add_argument("--out", default=str(common.study_dir("agent_cost")))
+    parser.add_argument("--gru", type=harness.comma_list, default=["128", "256", "384", "512"])
+    parser.add_argument("--out", default=str(harness.study_dir("agent_cost")))
     args = parser.parse_args(argv)
     env = gym.make(args.env)
     built, records = {}, {}
@@ -125,9 +123,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     nearest = min(grus, key=lambda r: abs(r["s_per_step"] - s3m))
     result = {
         "benchmark": "agent_cost",
-        "command": common.command_line("agent_cost.py", argv),
-        **common.code_version(),
-        "machine": common.machine_info(),
+        "command": harness.command_line("agent_cost", argv),
+        **harness.code_version(),
+        "machine": harness.machine_info(),
         "env": args.env,
         "records": list(records.values()),
         "equal_cost": {
@@ -138,13 +136,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     }
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    common.write_json(out / "agent_cost.json", result)
-    plt = common.pyplot()
+    harness.write_json(out / "agent_cost.json", result)
+    plt = harness.pyplot()
     fig, ax = plt.subplots(figsize=(6, 3.5))
     names = list(records)
     ax.bar(names, [records[n]["s_per_step"] for n in names], color=["C0"] + ["C1"] * len(grus))
     ax.set(ylabel="seconds per train step (one core)", title=f"agent_cost: {args.env}")
-    common.save_figure(fig, out / "agent_cost.png")
+    harness.save_figure(fig, out / "agent_cost.png")
     for rec in records.values():
         print(f"{rec['config']}: {rec['s_per_step']:.3f} s/step, "
               f"{rec['flops_per_step'] / 1e9:.1f} GFLOP")  # fmt: skip

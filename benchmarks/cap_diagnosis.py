@@ -4,7 +4,7 @@ Loads a trained R2I model (with its replay) on ``r2i/RepeatPrevious-*`` and meas
 own replay and on held-out sequences that its policy collects in freshly seeded envs:
 
 * ``wm_reward_balanced``: the world model's balanced accuracy of the predicted reward's sign on
-  rewarded steps whose answer lies in the window (``memory_scores.balanced_accuracy``);
+  rewarded steps whose answer lies in the window (``harness.scores.balanced_accuracy``);
 * ``probe``: held-out linear-probe accuracy of o_{t-k+1} (the card the actor must name at
   step t) and of o_{t-k} (the one the reward head needs at step t) from z, h and each layer's x;
 * the actor against the world model, on the real posterior states s_t: ``wm_choice_correct``
@@ -16,10 +16,10 @@ own replay and on held-out sequences that its policy collects in freshly seeded 
   ``actor/return_scale``) against the env's ±1/(N-k) rewards;
 * ``env``: ``evaluate_policy`` returns, deterministic and sampled, as the share right.
 
-    python benchmarks/cap_diagnosis.py MODEL.zip [--replay REPLAY] [--env ID] [--out DIR]
+    python -m benchmarks.cap_diagnosis MODEL.zip [--replay REPLAY] [--env ID] [--out DIR]
                                        [--key NAME] [--batches N] [--heldout-steps N]
-    python benchmarks/cap_diagnosis.py --train-steps N [--overrides JSON] [--seed S] ...
-    python benchmarks/cap_diagnosis.py --plot DIR   # DIR/cap_diagnosis.png from DIR/*.json
+    python -m benchmarks.cap_diagnosis --train-steps N [--overrides JSON] [--seed S] ...
+    python -m benchmarks.cap_diagnosis --plot DIR   # DIR/cap_diagnosis.png from DIR/*.json
 
 writes ``<out>/<key>.json``. With ``--train-steps`` it first trains
 ``R2I(env, preset="cpu", seed=S, **overrides)`` for N env steps and saves the model and its
@@ -32,23 +32,20 @@ import argparse
 import json
 import os
 import pathlib
-import sys
 import time
 from typing import Any
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-import common  # noqa: E402
 import gymnasium as gym  # noqa: E402
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
-import memory_scores  # noqa: E402
 import numpy as np  # noqa: E402
 from stable_baselines3.common.evaluation import evaluate_policy  # noqa: E402
 from stable_baselines3.common.monitor import Monitor  # noqa: E402
 from stable_baselines3.common.vec_env import DummyVecEnv  # noqa: E402
 
+from benchmarks import harness  # noqa: E402
 from r2i_agent import R2I  # noqa: E402
 from r2i_agent import distributions as dists  # noqa: E402
 from r2i_agent.actor_critic import policy_sample  # noqa: E402
@@ -103,7 +100,7 @@ def posterior_arrays(model: R2I, batch: dict[str, np.ndarray]) -> dict[str, Any]
         run(state.wm_params, state.actor_params, state.reward_rms, batch, jax.random.key(0))
     )
     return {
-        "parts": memory_scores.state_parts(post),
+        "parts": harness.scores.state_parts(post),
         "predicted": predicted,
         "entropy": entropy,
         "mode": mode,
@@ -148,9 +145,9 @@ def score(model: R2I, batches: list[dict], k: int) -> tuple[dict[str, Any], dict
     obs = cat(lambda a, b: np.asarray(b["obs"]).reshape(b["reward"].shape))
     is_first = cat(lambda a, b: b["is_first"])
     # Reward at step t pays a_{t-1} against o_{t-k}: scored where o_{t-k} is in the window.
-    _, reward_valid = memory_scores.lagged_targets(obs, is_first, k)
+    _, reward_valid = harness.scores.lagged_targets(obs, is_first, k)
     # The actor at step t must name o_{t-k+1}, paid at t + 1 (which must be in the episode).
-    answer, answer_valid = memory_scores.lagged_targets(obs, is_first, k - 1)
+    answer, answer_valid = harness.scores.lagged_targets(obs, is_first, k - 1)
     paid = np.zeros_like(answer_valid)
     paid[:, :-1] = (reward[:, 1:] != 0) & ~is_first[:, 1:]
     actor_mask = answer_valid & paid
@@ -162,7 +159,7 @@ def score(model: R2I, batches: list[dict], k: int) -> tuple[dict[str, Any], dict
     wrong = (imagined.sum(-1) - right) / (imagined.shape[-1] - 1)
     m = actor_mask
     result = {
-        "wm_reward_balanced": memory_scores.balanced_accuracy(predicted, reward, reward_valid),
+        "wm_reward_balanced": harness.scores.balanced_accuracy(predicted, reward, reward_valid),
         "wm_choice_correct": float(np.mean(wm_choice[m] == answer[m])),
         "actor_correct": float(np.mean(mode[m] == answer[m])),
         "actor_agrees_wm": float(np.mean(mode[m] == wm_choice[m])),
@@ -183,9 +180,9 @@ def probes(train: dict, test: dict, k: int, n_classes: int = 4) -> dict[str, dic
     for lag in (k - 1, k):
         data = []
         for d in (train, test):
-            target, valid = memory_scores.lagged_targets(d["obs"], d["is_first"], lag)
+            target, valid = harness.scores.lagged_targets(d["obs"], d["is_first"], lag)
             data.append(({n: p[valid] for n, p in d["parts"].items()}, target[valid]))
-        out[f"o_t-{lag}"] = memory_scores.probe_parts(*data[0], *data[1], n_classes)
+        out[f"o_t-{lag}"] = harness.scores.probe_parts(*data[0], *data[1], n_classes)
     return out
 
 
@@ -198,7 +195,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--replay", default=None, help="its replay (save_replay_buffer)")
     parser.add_argument("--env", default="r2i/RepeatPrevious-Medium-v0")
-    parser.add_argument("--out", default=str(common.study_dir("cap_diagnosis")))
+    parser.add_argument("--out", default=str(harness.study_dir("cap_diagnosis")))
     parser.add_argument("--key", default="cap_diagnosis", help="the JSON's file name")
     parser.add_argument("--batches", type=int, default=16, help="replay batches scored")
     parser.add_argument("--heldout-steps", type=int, default=8192)
@@ -231,9 +228,9 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     shape = (cfg.batch_size * 4, cfg.batch_length)
     sample = lambda replay: replay.sample(*shape)  # noqa: E731
     report: dict[str, Any] = {
-        "command": common.command_line("cap_diagnosis.py", argv),
-        "machine": common.machine_info(),
-        **common.code_version(),
+        "command": harness.command_line("cap_diagnosis", argv),
+        "machine": harness.machine_info(),
+        **harness.code_version(),
         "key": args.key,
         "model": args.model,
         "env": env_id,
@@ -273,7 +270,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         }
     report["env"] = env
     print("env", env, flush=True)
-    common.write_json(out / f"{args.key}.json", report)
+    harness.write_json(out / f"{args.key}.json", report)
     return report
 
 
@@ -286,7 +283,7 @@ def order(report: dict[str, Any]) -> tuple[bool, int, int]:
 def plot(reports: list[dict[str, Any]], path: pathlib.Path) -> None:
     """One group of bars per diagnosed model: the world model on its replay and held out, the
     probe, the world model's best action, the actor and the env."""
-    plt = common.pyplot()
+    plt = harness.pyplot()
     names = ["WM replay", "WM held-out", "probe", "WM best action", "actor", "env"]
     fig, ax = plt.subplots(figsize=(9, 3.8))
     width = 0.8 / max(1, len(reports))
@@ -304,7 +301,7 @@ def plot(reports: list[dict[str, Any]], path: pathlib.Path) -> None:
     ax.set_xticks(np.arange(len(names)) + 0.4 - width / 2, names, fontsize=8)
     ax.set(ylim=(0, 1.05), ylabel="accuracy / share right", title="cap_diagnosis")
     ax.legend(fontsize=7)
-    common.save_figure(fig, path)
+    harness.save_figure(fig, path)
 
 
 def table(reports: list[dict[str, Any]]) -> str:

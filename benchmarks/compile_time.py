@@ -3,13 +3,14 @@ of the train step under 20 s at width256").
 
 One command::
 
-    python benchmarks/compile_time.py [--baseline REV] [--setting width256] [--shape 4x1024]
+    python -m benchmarks.compile_time [--baseline REV] [--setting width256] [--shape 4x1024]
                                       [--repeats 2] [--out DIR] [--tiny]
 
-``--baseline REV`` is installed apart as in ``speed.py --baseline`` (``git archive`` + ``pip
-install --target``). Every repeat starts one fresh process per version, in ABAB order, so the
-two never run at once; R2I's persistent compilation cache is off in both. A process builds
-``R2I(env, preset=..., **speed.SIZES[setting])`` through its own version's face, then times the
+``--baseline REV`` is installed apart as for every study run against another commit (``git
+archive`` + ``pip install --target``; ``harness.SideBySide``). Every repeat starts one fresh
+process per version, in ABBA order, so the two never run at once; R2I's persistent compilation
+cache is off in both. A process builds
+``R2I(env, preset=..., **harness.SIZES[setting])`` through its own version's face, then times the
 train step on one random batch of the shape: ``lower``, ``compile``, and its first two calls.
 The time to the first train step is lower + compile + the first call's excess over the second
 (XLA:CPU can leave work to the first call). Writes ``compile_time.json`` and ``.png``.
@@ -18,22 +19,18 @@ The time to the first train step is lower + compile + the first call's excess ov
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import pathlib
 import statistics
-import subprocess
 import sys
-import tempfile
 import time
 from typing import Any
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ["R2I_XLA_CACHE"] = "off"  # cold compiles, here and in the children
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-import common  # noqa: E402
+from benchmarks import harness  # noqa: E402
 
 TAG = "COMPILE_TIME "
 
@@ -41,10 +38,9 @@ TAG = "COMPILE_TIME "
 def child(setting: str, batch_size: int, batch_length: int) -> dict[str, Any]:
     """In a fresh process: this version's face, its train step timed from cold."""
     import jax
-    import speed
 
-    built = speed.compiled_train_step(speed.ENV_ID, speed.setting_preset(setting),
-                                      speed.SIZES[setting], batch_size, batch_length)  # fmt: skip
+    preset, sizes = harness.setting_preset(setting), harness.SIZES[setting]
+    built = harness.compiled_train_step(harness.ENV_ID, preset, sizes, batch_size, batch_length)
     compiled, model = built["compiled"], built["model"]
     t2 = time.perf_counter()
     state, _ = jax.block_until_ready(compiled(*built["args"]))
@@ -68,59 +64,31 @@ def child(setting: str, batch_size: int, batch_length: int) -> dict[str, Any]:
             "jax_backend": jax.default_backend()}  # fmt: skip
 
 
-def run_child(site: str | None, setting: str, shape: tuple[int, int], cwd: str) -> dict[str, Any]:
-    import speed
-
-    cmd = [sys.executable, str(pathlib.Path(__file__).resolve()), "--child", setting,
-           f"{shape[0]}x{shape[1]}"]  # fmt: skip
-    done = subprocess.run(cmd, cwd=cwd, env=speed.worker_env(site), capture_output=True,
-                          text=True)  # fmt: skip
-    lines = [ln for ln in done.stdout.splitlines() if ln.startswith(TAG)]
-    if done.returncode or not lines:
-        raise RuntimeError(f"compile_time child failed:\n{done.stderr[-3000:]}")
-    return json.loads(lines[-1][len(TAG) :])
-
-
 def run(setting: str, shape: tuple[int, int], repeats: int, baseline: str | None, out: str,
         command: str) -> dict[str, Any]:  # fmt: skip
-    import speed
-
-    out_dir = pathlib.Path(out)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    result: dict[str, Any] = {
-        "benchmark": "compile_time", "command": command, "setting": setting,
-        "size_overrides": speed.SIZES[setting], "batch": list(shape), "repeats": repeats,
-        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "code": common.code_version(),
-        "machine": common.machine_info(), "load_average_start": common.load_average(),
-        "records": [],
-    }  # fmt: skip
-    t_start = time.perf_counter()
-    with contextlib.ExitStack() as stack:
-        sites: dict[str, str | None] = {"current": None}
-        if baseline is not None:
-            inst = stack.enter_context(speed.installed_revision(baseline))
-            result["baseline"] = {k: v for k, v in inst.items() if k != "site"}
-            sites[f"baseline {baseline}"] = inst["site"]
-        cwd = stack.enter_context(tempfile.TemporaryDirectory(prefix="r2i-compile-"))
-        labels = list(sites)
-        for r in range(repeats):
-            for label in labels if r % 2 == 0 else labels[::-1]:
-                rec = {"version": label, "repeat": r,
-                       **run_child(sites[label], setting, shape, cwd)}  # fmt: skip
-                result["records"].append(rec)
-                print(f"{label}: {rec['to_first_step_s']:.1f} s to the first train step "
-                      f"(lower {rec['lower_s']:.1f}, compile {rec['compile_s']:.1f}, "
-                      f"scan {rec['scan_resolved']})", flush=True)  # fmt: skip
-                common.write_json(out_dir / "compile_time.json", result)
-    result["summary"] = {
-        label: statistics.median(r["to_first_step_s"] for r in result["records"]
-                                 if r["version"] == label)
-        for label in dict.fromkeys(r["version"] for r in result["records"])
-    }  # fmt: skip
-    result["wall_s"] = time.perf_counter() - t_start
-    result["load_average_end"] = common.load_average()
-    common.write_json(out_dir / "compile_time.json", result)
-    plot(result, out_dir / "compile_time.png")
+    """Time the cold start of ``repeats`` fresh processes per version (this tree, and
+    ``baseline`` if one is given), in turns; write compile_time.json (after every process)
+    and .png; return the result."""
+    header = {"setting": setting, "size_overrides": harness.SIZES[setting], "batch": list(shape),
+              "repeats": repeats, "records": []}  # fmt: skip
+    with harness.SideBySide("compile_time", out, header, baseline, plot, command) as run:
+        result = run.result
+        names = {"current": "current", "baseline": f"baseline {baseline}"}
+        for r, version in run.turns(repeats):
+            label = names[version]
+            args = ["--child", setting, f"{shape[0]}x{shape[1]}"]
+            rec = {"version": label, "repeat": r,
+                   **run.child(version, "benchmarks.compile_time", args, TAG)}  # fmt: skip
+            result["records"].append(rec)
+            print(f"{label}: {rec['to_first_step_s']:.1f} s to the first train step "
+                  f"(lower {rec['lower_s']:.1f}, compile {rec['compile_s']:.1f}, "
+                  f"scan {rec['scan_resolved']})", flush=True)  # fmt: skip
+            run.save()
+        result["summary"] = {
+            label: statistics.median(r["to_first_step_s"] for r in result["records"]
+                                     if r["version"] == label)
+            for label in dict.fromkeys(r["version"] for r in result["records"])
+        }  # fmt: skip
     return result
 
 
@@ -143,7 +111,7 @@ def markdown(result: dict[str, Any]) -> str:
 
 
 def plot(result: dict[str, Any], path: pathlib.Path) -> None:
-    plt = common.pyplot()
+    plt = harness.pyplot()
     fig, ax = plt.subplots(figsize=(6, 3.2))
     labels = list(result["summary"])
     for i, label in enumerate(labels):
@@ -163,7 +131,7 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     b, t = result["batch"]
     ax.set_title(f"compile_time.py: {result['setting']} {b} x {t}, cold", fontsize=9)
     ax.legend(fontsize=7)
-    common.save_figure(fig, path)
+    harness.save_figure(fig, path)
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any] | None:
@@ -178,11 +146,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any] | None:
     parser.add_argument("--shape", default="4x1024", help="B x T of the batch, e.g. 4x1024")
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--tiny", action="store_true", help="test-sized: setting tiny, 2x4")
-    parser.add_argument("--out", default=str(common.study_dir("compile_time")))
+    parser.add_argument("--out", default=str(harness.study_dir("compile_time")))
     args = parser.parse_args(args_in)
     setting, shape = ("tiny", "2x4") if args.tiny else (args.setting, args.shape)
     b, t = map(int, shape.split("x"))
-    command = " ".join(["python", "benchmarks/compile_time.py", *args_in])
+    command = harness.command_line("compile_time", args_in)
     result = run(setting, (b, t), args.repeats, args.baseline, args.out, command)
     print(markdown(result))
     return result

@@ -2,7 +2,7 @@
 
 One command::
 
-    python benchmarks/construction.py [--quick] [--out DIR] [--repeats K]
+    python -m benchmarks.construction [--quick] [--out DIR] [--repeats K]
 
 Each measurement is a fresh Python process that imports ``r2i_agent`` and builds the model,
 timed inside it (``import`` and construction apart). ``cold``: an empty XLA compilation cache,
@@ -23,9 +23,7 @@ import tempfile
 import time
 from typing import Any
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
-
-import common  # noqa: E402
+from benchmarks import harness
 
 ENV = "RepeatPrevious-Hard"
 TARGET_S = 15.0  # issue 16: the default preset's construction, on this CPU
@@ -68,16 +66,16 @@ def run(out: str | os.PathLike[str], repeats: int, presets: list[str | None]) ->
                           f"(import {rec['import_s']:.1f} s)", flush=True)  # fmt: skip
     result = {
         "benchmark": "construction",
-        "command": common.command_line("construction.py", None),
+        "command": harness.command_line("construction", None),
         "env": ENV,
         "target_s": TARGET_S,
-        "machine": common.machine_info(),
-        "code": common.code_version(),
+        "machine": harness.machine_info(),
+        "code": harness.code_version(),
         "records": rows,
-        "load_average_end": common.load_average(),
+        "load_average_end": harness.load_average(),
         "wall_s": time.perf_counter() - t0,
     }
-    common.write_json(out / "construction.json", result)
+    harness.write_json(out / "construction.json", result)
     plot(result, out / "construction.png")
     return result
 
@@ -101,7 +99,7 @@ def markdown(result: dict[str, Any]) -> str:
 
 
 def plot(result: dict[str, Any], path: pathlib.Path) -> None:
-    plt = common.pyplot()
+    plt = harness.pyplot()
     by = groups(result)
     fig, ax = plt.subplots(figsize=(6, 3))
     labels = [f"{p}\n{c} cache" for p, c in by]
@@ -113,12 +111,12 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     ax.set_ylabel("seconds (o construct, x import)")
     ax.set_title(f"R2I({result['env']!r}) construction; {result['machine']['cpu_model']}",
                  fontsize=8)  # fmt: skip
-    common.save_figure(fig, path)
+    harness.save_figure(fig, path)
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--out", default=str(common.study_dir("construction")))
+    parser.add_argument("--out", default=str(harness.study_dir("construction")))
     parser.add_argument("--repeats", type=int, default=3)
     parser.add_argument("--quick", action="store_true", help="the cpu preset once")
     args = parser.parse_args(argv)

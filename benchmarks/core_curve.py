@@ -11,7 +11,7 @@ model rates highest (``wm_greedy``), and reports how often they agree. On Repeat
 scores both, and the action actually taken, against the env's rule (the suit shown k-1 steps
 before), on the rewarded steps.
 
-    python benchmarks/core_curve.py r2i/RepeatPrevious-Easy-v0 '{"actor_lr": 3e-4}' \\
+    python -m benchmarks.core_curve r2i/RepeatPrevious-Easy-v0 '{"actor_lr": 3e-4}' \\
         [--key KEY] [--preset cpu] [--steps 20000] [--every 5000] [--minutes 60] [--seed 0]
         [--out DIR]
 
@@ -24,7 +24,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from collections.abc import Callable
 from pathlib import Path
@@ -37,6 +36,7 @@ import numpy as np
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import r2i_agent  # noqa: F401  (registers the envs)
+from benchmarks import harness
 from r2i_agent.agent import Agent
 from r2i_agent.config import get_preset
 from r2i_agent.envs.popgym.repeat_previous import RepeatPrevious
@@ -49,9 +49,6 @@ from r2i_agent.world_model import (
     reward_mean,
     reward_scale,
 )
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import common  # noqa: E402
 
 
 def greedy_fn(agent: Agent) -> Callable:
@@ -163,20 +160,20 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--probe", action="store_true", help="world model vs actor (see above)")
     parser.add_argument("--key", default=None, help="the variant's file name (see above)")
-    parser.add_argument("--out", default=str(common.study_dir("core_curve")))
+    parser.add_argument("--out", default=str(harness.study_dir("core_curve")))
     args = parser.parse_args(argv)
     overrides = json.loads(args.overrides)
-    slug = common.variant_key(overrides, args.key, args.env_id.split("/")[-1])
+    slug = harness.variant_key(overrides, args.key, args.env_id.split("/")[-1])
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    command = common.command_line("core_curve.py", argv)
+    command = harness.command_line("core_curve", argv)
 
     def save(result: dict[str, Any]) -> dict[str, Any]:
-        report = {"command": command, "machine": common.machine_info(), **result}
-        common.write_json(out / f"{slug}.json", report)
+        report = {"command": command, "machine": harness.machine_info(), **result}
+        harness.write_json(out / f"{slug}.json", report)
         curve = result["curve"]
         steps = [c["env_steps"] for c in curve]
-        plt = common.pyplot()
+        plt = harness.pyplot()
         probed = bool(curve) and "policy_accuracy" in curve[0]
         fig, axes = plt.subplots(1, 1 + probed, figsize=(6 + 5 * probed, 3.5), squeeze=False)
         axes[0, 0].plot(steps, [c["mean_return"] for c in curve], "o-")
@@ -187,7 +184,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                 axes[0, 1].plot(steps, [c[name] for c in curve], "o-", label=name)
             axes[0, 1].set(xlabel="env steps", ylabel="accuracy on rewarded replay steps")
             axes[0, 1].legend()
-        common.save_figure(fig, out / f"{slug}.png", dpi=110)
+        harness.save_figure(fig, out / f"{slug}.png", dpi=110)
         return report
 
     result = run(args.env_id, overrides, args.preset, args.steps, args.every, args.minutes,

@@ -2,7 +2,7 @@
 
 One command::
 
-    python benchmarks/disk_replay.py [--quick] [--steps N] [--ram-steps M] [--out DIR]
+    python -m benchmarks.disk_replay [--quick] [--steps N] [--ram-steps M] [--out DIR]
 
 Writes ``--steps`` records of a 64x64x3 uint8 image (plus the action, reward and flags an
 R2I record holds) into ``SequenceReplay(capacity=steps, n_envs=1, directory=...)`` under
@@ -21,17 +21,14 @@ from __future__ import annotations
 import argparse
 import pathlib
 import shutil
-import sys
 import tempfile
 import time
 from typing import Any
 
 import numpy as np
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
-import common  # noqa: E402
-
-from r2i_agent.replay import SequenceReplay  # noqa: E402
+from benchmarks import harness
+from r2i_agent.replay import SequenceReplay
 
 IMAGE = (64, 64, 3)
 BATCH, LENGTH = 16, 64
@@ -125,7 +122,7 @@ def run(steps: int, ram_steps: int, seconds: float, chunk_size: int, folder: pat
 
 def plot(result: dict, path: pathlib.Path) -> None:
     """RSS while writing, and windows/s of the disk and RAM replays."""
-    plt = common.pyplot()
+    plt = harness.pyplot()
     fig, (left, right) = plt.subplots(1, 2, figsize=(10, 4))
     rss = np.asarray(result["disk_write"]["rss"], dtype=float)
     left.plot(rss[:, 0], rss[:, 1] / 2**20)
@@ -138,7 +135,7 @@ def plot(result: dict, path: pathlib.Path) -> None:
     rates = [result[k]["windows_per_s"] for k in ("disk_sample", "disk_sample_small", "ram_sample")]
     right.bar(names, rates, color=["C0", "C0", "C1"])
     right.set(ylabel=f"windows/s ({BATCH} x {LENGTH} per batch)", title="sampling")
-    common.save_figure(fig, path)
+    harness.save_figure(fig, path)
 
 
 def main(argv: list[str] | None = None) -> dict:
@@ -148,7 +145,7 @@ def main(argv: list[str] | None = None) -> dict:
     parser.add_argument("--ram-steps", type=int, help="records of the like-for-like comparison")
     parser.add_argument("--seconds", type=float, help="time spent sampling each replay")
     parser.add_argument("--dir", type=pathlib.Path, help="where the replay folders go")
-    parser.add_argument("--out", type=pathlib.Path, default=common.study_dir("disk_replay"))
+    parser.add_argument("--out", type=pathlib.Path, default=harness.study_dir("disk_replay"))
     args = parser.parse_args(argv)
     mode = MODES["quick" if args.quick else "full"]
     steps = args.steps or mode["steps"]
@@ -161,8 +158,8 @@ def main(argv: list[str] | None = None) -> dict:
     folder = pathlib.Path(tempfile.mkdtemp(dir=parent))
     header = {
         "mode": "quick" if args.quick else "full",
-        "machine": common.machine_info(),
-        "code": common.code_version(),
+        "machine": harness.machine_info(),
+        "code": harness.code_version(),
         "started": time.strftime("%Y-%m-%d %H:%M:%S %Z"),
     }
     try:
@@ -172,7 +169,7 @@ def main(argv: list[str] | None = None) -> dict:
         shutil.rmtree(folder, ignore_errors=True)
         if args.dir is None:
             shutil.rmtree(parent, ignore_errors=True)
-    result["load_average_end"] = common.load_average()
+    result["load_average_end"] = harness.load_average()
     result["verdict"] = {
         "peak_rss_under_2GB": result["peak_rss_disk"] < 2 * 2**30,
         "disk_within_1.1x_raw": result["disk_over_raw"] <= 1.1,
@@ -180,7 +177,7 @@ def main(argv: list[str] | None = None) -> dict:
             result["disk_sample_small"]["windows_per_s"] / result["ram_sample"]["windows_per_s"], 3
         ),
     }
-    common.write_json(args.out / "disk_replay.json", result)
+    harness.write_json(args.out / "disk_replay.json", result)
     plot(result, args.out / "disk_replay.png")
     print({k: result[k] for k in ("peak_rss_disk", "disk_over_raw", "verdict")})
     return result

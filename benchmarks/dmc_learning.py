@@ -5,7 +5,7 @@ agent steps and, after each chunk, evaluates 3 deterministic episodes with SB3's
 ``evaluate_policy`` on the training VecEnv. A random policy returns about 13 (measured in
 ``tests/test_dmc.py``).
 
-    python benchmarks/dmc_learning.py [--chunks 3] [--chunk 2500] [--out DIR]
+    python -m benchmarks.dmc_learning [--chunks 3] [--chunk 2500] [--out DIR]
 
 writes ``dmc_learning.json`` and ``dmc_learning.png`` to DIR (default
 ``benchmarks/results/dmc_learning``). 3 x 2500 steps took 47 minutes on the shared 2-core CPU
@@ -17,15 +17,13 @@ from __future__ import annotations
 import argparse
 import json
 import os
-import sys
 import time
 from pathlib import Path
 from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "osmesa")
-sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-import common  # noqa: E402
+from benchmarks import harness  # noqa: E402
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -33,7 +31,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--env", default="dm_control/cartpole-swingup-v0")
     parser.add_argument("--chunks", type=int, default=3)
     parser.add_argument("--chunk", type=int, default=2500)
-    parser.add_argument("--out", default=str(common.study_dir("dmc_learning")))
+    parser.add_argument("--out", default=str(harness.study_dir("dmc_learning")))
     args = parser.parse_args(argv)
     from stable_baselines3.common.evaluation import evaluate_policy
 
@@ -49,18 +47,18 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
                  "return_std": float(std), "wall_s": time.time() - start}  # fmt: skip
         curve.append(point)
         print(json.dumps(point), flush=True)
-    report = {"command": "python benchmarks/dmc_learning.py", "env": args.env,
-              "machine": common.machine_info(), "curve": curve}  # fmt: skip
+    report = {"command": harness.command_line("dmc_learning", argv), "env": args.env,
+              "machine": harness.machine_info(), "curve": curve}  # fmt: skip
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    common.write_json(out / "dmc_learning.json", report)
-    plt = common.pyplot()
+    harness.write_json(out / "dmc_learning.json", report)
+    plt = harness.pyplot()
     fig, ax = plt.subplots(figsize=(5, 3.5))
     ax.plot([p["agent_steps"] for p in curve], [p["return"] for p in curve], "o-", label="R2I")
     ax.axhline(13, color="grey", ls="--", lw=0.8, label="random")
     ax.set(xlabel="agent steps (x2 env steps)", ylabel="return", title=args.env)
     ax.legend()
-    common.save_figure(fig, out / "dmc_learning.png", dpi=120)
+    harness.save_figure(fig, out / "dmc_learning.png", dpi=120)
     return report
 
 

@@ -2,7 +2,7 @@
 
 One command::
 
-    python benchmarks/env_throughput.py [--quick] [--out benchmarks/results/env_throughput]
+    python -m benchmarks.env_throughput [--quick] [--out benchmarks/results/env_throughput]
 
 * **Throughput**: ``r2i/MemoryMaze-9x9-v0`` in SB3's ``SubprocVecEnv`` (one worker process per
   env) for n_envs in {1, 2, 4} (``--quick``: {1, 2} and fewer steps), uniformly random actions.
@@ -36,18 +36,17 @@ import argparse
 import json
 import os
 import pathlib
-import sys
 import time
 from typing import Any
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 os.environ.setdefault("MUJOCO_GL", "osmesa")
 os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
 import gymnasium as gym  # noqa: E402
 import numpy as np  # noqa: E402
-from common import machine_info, pyplot, save_figure, study_dir  # noqa: E402
+
+from benchmarks import harness  # noqa: E402
 
 ENV_ID = "r2i/MemoryMaze-9x9-v0"
 
@@ -226,7 +225,7 @@ def run(mode: str, out: str | os.PathLike[str], seed: int = 0) -> dict[str, Any]
         "vec_env": "stable_baselines3.common.vec_env.SubprocVecEnv",
         "actions": "uniform random",
         "plan": plan,
-        "machine": machine_info(),
+        "machine": harness.machine_info(),
         "throughput": throughput,
         "replay": replay,
         "learn_overrides": TINY_OVERRIDES if mode == "tiny" else LEARN_OVERRIDES,
@@ -246,7 +245,7 @@ def run(mode: str, out: str | os.PathLike[str], seed: int = 0) -> dict[str, Any]
 
 
 def plot(result: dict[str, Any], path: pathlib.Path) -> None:
-    plt = pyplot()
+    plt = harness.pyplot()
     recs = result["throughput"]
     n = [r["n_envs"] for r in recs]
     fig, axes = plt.subplots(1, 3, figsize=(15, 4))
@@ -281,7 +280,7 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     m = result["machine"]
     fig.suptitle(f"env_throughput.py --{result['mode']}: {m['cpu_model']} ({m['cpu_count']} cores, "
                  f"shared), MUJOCO_GL={m['mujoco_gl']}", fontsize=9)  # fmt: skip
-    save_figure(fig, path)
+    harness.save_figure(fig, path)
 
 
 def markdown(result: dict[str, Any]) -> str:
@@ -311,7 +310,7 @@ def markdown(result: dict[str, Any]) -> str:
 def main(argv: list[str] | None = None) -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="n_envs 1 and 2, few steps")
-    parser.add_argument("--out", default=str(study_dir("env_throughput")))
+    parser.add_argument("--out", default=str(harness.study_dir("env_throughput")))
     parser.add_argument("--seed", type=int, default=0)
     args = parser.parse_args(argv)
     result = run("quick" if args.quick else "full", args.out, args.seed)

@@ -3,7 +3,7 @@
 #   1. the equivalence tests (parallel / sequential / one-step SSM and world-model paths, the
 #      disk replay against the in-RAM one) with
 #      XLA's default GPU matmul precision, i.e. TF32 on Ampere and newer;
-#   2. benchmarks/speed.py --gpu (the paper-size train step timings), into $OUT/speed;
+#   2. python -m benchmarks.speed --gpu (the paper-size train step timings), into $OUT/speed;
 #   3. a short learn of the cpu preset on MemoryLength-10 through the R2I face.
 # Usage: bash benchmarks/gpu_check.sh [OUT]   (default OUT: /tmp/r2i_gpu_check)
 set -euo pipefail
@@ -26,8 +26,8 @@ timeout 240 python -m pytest -q -x -p no:cacheprovider \
 echo "gpu_check: equivalence tests done in $((SECONDS - start)) s"
 
 start=$SECONDS
-timeout 240 python benchmarks/speed.py --gpu --out "$OUT/speed" | tail -n 20
-echo "gpu_check: speed.py --gpu done in $((SECONDS - start)) s"
+timeout 240 python -m benchmarks.speed --gpu --out "$OUT/speed" | tail -n 20
+echo "gpu_check: benchmarks.speed --gpu done in $((SECONDS - start)) s"
 
 start=$SECONDS
 timeout 120 python - <<'EOF' | tee "$OUT/learn.txt"

@@ -2,7 +2,7 @@
 
 One command::
 
-    python benchmarks/learn_profile.py [--quick | --tiny] [--out DIR] [--steps N]
+    python -m benchmarks.learn_profile [--quick | --tiny] [--out DIR] [--steps N]
 
 For each task (``r2i/RepeatPrevious-Easy-v0`` and ``r2i/MemoryLength-100-v0``) it builds
 ``R2I(task, preset="cpu")`` (the preset sizes the replay window from the episode: 8 x 128 and
@@ -19,8 +19,9 @@ times ``--steps`` more env steps of ``learn`` with every stage wrapped in a time
 * ``python``: the rest of the wall time (the episode tracker, SB3's callbacks and logger).
 
 Each jitted function's achieved GFLOP/s (XLA ``cost_analysis``, ``lax.scan`` bodies counted
-once per iteration as in ``speed.py``) is reported against the machine's matmul peak, measured
-in the same run. Writes ``<out>/learn_profile.json`` and ``.png`` and prints a table.
+once per iteration by ``harness.count_flops``, as in the speed study) is reported against the
+machine's matmul peak, measured in the same run. Writes ``<out>/learn_profile.json`` and
+``.png`` and prints a table.
 """
 
 from __future__ import annotations
@@ -29,19 +30,18 @@ import argparse
 import os
 import pathlib
 import statistics
-import sys
 import time
 from typing import Any
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+# Cold compiles, as in every run of this study so far (it set this through speed.py's import).
+os.environ.setdefault("R2I_XLA_CACHE", "off")
 
-import common  # noqa: E402
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 import optax  # noqa: E402
-import speed  # noqa: E402
 
+from benchmarks import harness  # noqa: E402
 from r2i_agent import R2I  # noqa: E402
 from r2i_agent.agent import guarded_update  # noqa: E402
 from r2i_agent.world_model import world_model_loss  # noqa: E402
@@ -152,16 +152,16 @@ def part_functions(model: R2I) -> dict[str, tuple[Any, tuple]]:
 def time_parts(model: R2I, repeats: int) -> dict[str, dict[str, Any]]:
     """Median seconds and GFLOP/s of each part and of the whole train step, interleaved."""
     fns = part_functions(model)
-    body_once = speed.xla_counts_loop_body_once()["counts_body_once"]
+    body_once = harness.xla_counts_loop_body_once()["counts_body_once"]
     compiled, out = {}, {}
     for name, (fn, args) in fns.items():
         c = jax.jit(fn).lower(*args).compile()
         compiled[name] = c
-        out[name] = {"flops": speed.count_flops(fn, c, args, body_once)["flops"], "times": []}
+        out[name] = {"flops": harness.count_flops(fn, c, args, body_once)["flops"], "times": []}
         jax.block_until_ready(c(*args))
     for _ in range(repeats):
         for name, (_, args) in fns.items():
-            out[name]["times"].append(speed._timed(compiled[name], *args)[0])
+            out[name]["times"].append(harness.timed(compiled[name], *args)[0])
     for info in out.values():
         info["median_s"] = statistics.median(info["times"])
         info["gflops_per_s"] = info["flops"] / info["median_s"] / 1e9
@@ -221,13 +221,13 @@ def run(mode: str, out: str | os.PathLike[str], steps: int | None = None) -> dic
     out = pathlib.Path(out)
     out.mkdir(parents=True, exist_ok=True)
     t0 = time.perf_counter()
-    peak = speed.matmul_peak(1024 if mode == "tiny" else 2048, plan["repeats"])
+    peak = harness.matmul_peak(1024 if mode == "tiny" else 2048, plan["repeats"])
     result: dict[str, Any] = {
         "benchmark": "learn_profile",
         "mode": mode,
-        "command": common.command_line("learn_profile.py", None),
-        "machine": common.machine_info(),
-        "code": common.code_version(),
+        "command": harness.command_line("learn_profile", None),
+        "machine": harness.machine_info(),
+        "code": harness.code_version(),
         "matmul_peak": {k: v for k, v in peak.items() if k != "times_s"},
         "tasks": [],
     }
@@ -237,9 +237,9 @@ def run(mode: str, out: str | os.PathLike[str], steps: int | None = None) -> dic
             info["fraction_of_peak"] = info["gflops_per_s"] * 1e9 / peak["flops_per_s"]
         result["tasks"].append(rec)
         result["wall_s"] = time.perf_counter() - t0
-        common.write_json(out / "learn_profile.json", result)
-    result["load_average_end"] = common.load_average()
-    common.write_json(out / "learn_profile.json", result)
+        harness.write_json(out / "learn_profile.json", result)
+    result["load_average_end"] = harness.load_average()
+    harness.write_json(out / "learn_profile.json", result)
     plot(result, out / "learn_profile.png")
     return result
 
@@ -271,7 +271,7 @@ def markdown(result: dict[str, Any]) -> str:
 
 
 def plot(result: dict[str, Any], path: pathlib.Path) -> None:
-    plt = common.pyplot()
+    plt = harness.pyplot()
     fig, ax = plt.subplots(figsize=(9, 1.2 + 0.9 * len(result["tasks"])))
     for i, rec in enumerate(result["tasks"]):
         left = 0.0
@@ -284,19 +284,19 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     ax.legend(fontsize=7, ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.35))
     ax.set_title(f"learn_profile.py ({result['mode']}), cpu preset; "
                  f"{result['machine']['cpu_model']}", fontsize=9)  # fmt: skip
-    common.save_figure(fig, path)
+    harness.save_figure(fig, path)
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="RepeatPrevious-Easy, 512 steps")
     parser.add_argument("--tiny", action="store_true", help="test-sized run")
-    parser.add_argument("--out", default=str(common.study_dir("learn_profile")))
+    parser.add_argument("--out", default=str(harness.study_dir("learn_profile")))
     parser.add_argument("--steps", type=int, default=None, help="profiled env steps per task")
     args = parser.parse_args(argv)
     mode = "tiny" if args.tiny else "quick" if args.quick else "full"
     result = run(mode, args.out, args.steps)
-    common.print_report(result, markdown(result), args.out, "learn_profile")
+    harness.print_report(result, markdown(result), args.out, "learn_profile")
     return result
 
 

@@ -2,7 +2,7 @@
 
 One command::
 
-    python benchmarks/long_memory.py [--quick | --tiny] [--out DIR] [--steps N] [--seeds K]
+    python -m benchmarks.long_memory [--quick | --tiny] [--out DIR] [--steps N] [--seeds K]
                                      [--tasks T1,T2] [--agents A1,A2] [--merge A.json ...]
 
 Tasks: ``r2i/RepeatPrevious-Medium-v0`` and ``-Hard-v0`` (recall the suit dealt 31 / 63
@@ -26,17 +26,15 @@ JSON is written after every evaluation. Writes ``<out>/long_memory.json`` and ``
 
 from __future__ import annotations
 
-import argparse
 import os
 import pathlib
-import sys
 from typing import Any
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-import common  # noqa: E402
 import numpy as np  # noqa: E402
+
+from benchmarks import harness  # noqa: E402
 
 TASKS = [
     ("RepeatPrevious-Medium", "r2i/RepeatPrevious-Medium-v0"),
@@ -51,7 +49,7 @@ TARGETS = {
     "Autoencode-Easy": 0.0,
     "MemoryLength-200": 0.8,
 }
-PAPER_LOSS = common.PAPER_LOSS
+PAPER_LOSS = harness.PAPER_LOSS
 R2I_CPU = {"preset": "cpu"}
 SIZED = {"train_ratio": 64.0}
 GRU_EQUAL_COST = {"units": 256, "deter": 256}
@@ -68,19 +66,19 @@ MODES: dict[str, dict[str, Any]] = {
 }  # fmt: skip
 
 
-def agents(r2i: dict[str, Any], ppo: dict[str, Any]) -> list[common.AgentSpec]:
+def agents(r2i: dict[str, Any], ppo: dict[str, Any]) -> list[harness.AgentSpec]:
     """R2I (S3M), the same with a GRU (DreamerV3), RecurrentPPO, R2I with the paper's loss."""
     return [
-        common.AgentSpec("r2i", "r2i", {**r2i, "sequence_model": "s3m"}),
-        common.AgentSpec("dreamerv3-gru", "r2i", {**r2i, "sequence_model": "gru"}),
-        common.AgentSpec("recurrent-ppo", "recurrent-ppo", dict(ppo)),
-        common.AgentSpec("r2i-paper-loss", "r2i", {**r2i, "sequence_model": "s3m", **PAPER_LOSS}),
+        harness.AgentSpec("r2i", "r2i", {**r2i, "sequence_model": "s3m"}),
+        harness.AgentSpec("dreamerv3-gru", "r2i", {**r2i, "sequence_model": "gru"}),
+        harness.AgentSpec("recurrent-ppo", "recurrent-ppo", dict(ppo)),
+        harness.AgentSpec("r2i-paper-loss", "r2i", {**r2i, "sequence_model": "s3m", **PAPER_LOSS}),
         # Issue 30: the cpu preset's S3M sized for the task's memory (fit_memory), at the
         # train_ratio of 64 that its MEMORY_SIZES row sets.
-        common.AgentSpec("r2i-sized", "r2i", {**r2i, "sequence_model": "s3m", **SIZED}),
+        harness.AgentSpec("r2i-sized", "r2i", {**r2i, "sequence_model": "s3m", **SIZED}),
         # The GRU of equal cost per full-agent train step on the sized S3M's batch
         # (benchmarks/results/agent_cost: gru-256 at 0.87x the sized S3M's seconds per step).
-        common.AgentSpec(
+        harness.AgentSpec(
             "dreamerv3-gru-sized",
             "r2i",
             {**r2i, "sequence_model": "gru", **SIZED, **GRU_EQUAL_COST},
@@ -88,7 +86,7 @@ def agents(r2i: dict[str, Any], ppo: dict[str, Any]) -> list[common.AgentSpec]:
     ]
 
 
-_COMMIT = common.code_version().get("commit")
+_COMMIT = harness.code_version().get("commit")
 
 
 def finish(record: dict[str, Any]) -> dict[str, Any]:
@@ -132,11 +130,11 @@ def markdown(result: dict[str, Any]) -> str:
         n, part = len(row["returns"]), row["partial"]
         seeds = f"{n}" + (f" ({part} stopped early)" if part else "")
         steps = "/".join(str(s) for s in row["steps"])
-        success = common.mean_sd(row["success"]) if row["success"] else "-"
+        success = harness.mean_sd(row["success"]) if row["success"] else "-"
         target = TARGETS.get(row["task"]) if row["agent"] in ("r2i", "r2i-sized") else None
         lines.append(
             f"| {row['task']} | {row['agent']} | {seeds} | {steps} | "
-            f"{common.mean_sd(row['returns'])} | {success} | "
+            f"{harness.mean_sd(row['returns'])} | {success} | "
             f"{'-' if target is None else f'>= {target}'} | {np.mean(row['wall']):.0f} |"
         )
     lines += ["", "Curves (mean evaluation return, and success where defined, at env steps):"]
@@ -163,7 +161,7 @@ def trend(curve: list[dict[str, Any]]) -> float | None:
 def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     """Evaluation return against env steps, one panel per task (in the plan's order), one line
     per run."""
-    plt = common.pyplot()
+    plt = harness.pyplot()
     tasks = list(dict.fromkeys(row["task"] for row in summary(result))) or ["(none)"]
     cols = min(3, len(tasks))
     rows = -(-len(tasks) // cols)
@@ -188,53 +186,22 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     cpus = dict.fromkeys(r["machine"]["cpu_model"] for r in result.get("merged_from") or [result])
     fig.suptitle(f"long_memory.py ({result['mode']}): {', '.join(cpus)} "
                  f"({m['cpu_count']} cores, shared)", fontsize=9)  # fmt: skip
-    common.save_figure(fig, path)
+    harness.save_figure(fig, path)
 
 
-def run(
-    mode: str,
-    out: str | os.PathLike[str],
-    steps: int | None = None,
-    seeds: int | list[int] | None = None,
-    r2i_train_ratio: float | None = None,
-    command: str | None = None,
-    only_tasks: list[str] | None = None,
-    only_agents: list[str] | None = None,
-    checkpoint_dir: str | None = None,
-    eval_every: int | None = None,
-) -> dict[str, Any]:
-    """Run ``mode`` ("full", "quick" or "tiny"); write long_memory.json + .png; return it."""
-    return common.run_benchmark(
-        "long_memory", mode, MODES[mode], out, agents, finish, plot, steps, seeds,
-        r2i_train_ratio, command, extra={"targets": TARGETS, "paper_loss": PAPER_LOSS},
-        only_tasks=only_tasks, only_agents=only_agents,
-        checkpoint_dir=None if checkpoint_dir is None else pathlib.Path(checkpoint_dir),
-        eval_every=eval_every,
-    )  # fmt: skip
-
-
-def mode_of(args: argparse.Namespace) -> str:
-    return "tiny" if args.tiny else "quick" if args.quick else "full"
-
-
-def main(argv: list[str] | None = None) -> dict[str, Any]:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="RepeatPrevious-Medium, 8192 steps")
-    parser.add_argument("--tiny", action="store_true", help="test-sized run")
-    common.add_run_arguments(parser, "default: the cpu preset's 256")
-    parser.add_argument("--eval-every", type=int, default=None, help="env steps between evals")
-    parser.add_argument(
-        "--checkpoint-dir", default=None,
-        help="save each R2I run's model and replay after every evaluation, and resume from them",
-    )  # fmt: skip
-    # Runs of other budgets merge: each task gets the steps its curve needs (records keep theirs).
-    free = ("env_steps", "eval_points")
-    # Merged records in the plan's order (task, agent, seed), which every reader then keeps.
-    order = ([t for t, _ in TASKS], [a.name for a in agents({}, {})])
-    options = ("checkpoint_dir", "eval_every")
-    return common.run_main(
-        "long_memory", parser, argv, mode_of, run, markdown, plot, free, order, options
-    )
+STUDY = harness.GridStudy(
+    name="long_memory", doc=__doc__, modes=MODES, agents=agents, finish=finish,
+    markdown=markdown, plot=plot, default_mode="full",
+    flags=(("tiny", "test-sized run"), ("quick", "RepeatPrevious-Medium, 8192 steps")),
+    train_ratio_default="default: the cpu preset's 256",
+    extra={"targets": TARGETS, "paper_loss": PAPER_LOSS}, long_runs=True,
+    # Runs of other budgets merge: each task gets the steps its curve needs (records keep
+    # theirs); merged records are in the plan's order (task, agent, seed), which readers keep.
+    merge_free=("env_steps", "eval_points"), merge_in_plan_order=True,
+)  # fmt: skip
+run = STUDY.run
+"""Run a mode ("full", "quick" or "tiny"); write long_memory.json + .png; return the result."""
+main = STUDY.main
 
 
 if __name__ == "__main__":

@@ -2,7 +2,7 @@
 
 One command::
 
-    python benchmarks/memory.py [--quick] [--out benchmarks/results/memory] [--steps N] [--seeds K]
+    python -m benchmarks.memory [--quick] [--out benchmarks/results/memory] [--steps N] [--seeds K]
 
 Tasks: ``r2i/MemoryLength-<L>-v0`` for L in 10, 30, 60, 100 (bsuite ``memory_len``: recall
 the context bit after L steps, return +1 or -1) and ``r2i/DiscountingChain-<d>-v0`` for d in
@@ -28,17 +28,15 @@ within the 100 steps), so success is >= 90 % of evaluation episodes returning 1.
 
 from __future__ import annotations
 
-import argparse
 import os
 import pathlib
-import sys
 from typing import Any
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-import common  # noqa: E402
 import numpy as np  # noqa: E402
+
+from benchmarks import harness  # noqa: E402
 
 MEMORY_LENGTHS = (10, 30, 60, 100)
 DELAYS = (10, 30, 100)
@@ -92,7 +90,7 @@ def episode_length(env_id: str) -> int:
     return steps
 
 
-def cover_episodes(env_id: str, spec: common.AgentSpec) -> common.AgentSpec:
+def cover_episodes(env_id: str, spec: harness.AgentSpec) -> harness.AgentSpec:
     """The R2I ``spec`` with ``batch_length`` a power of two >= ``COVER_EPISODES`` episodes.
 
     With the cpu preset's 64-step windows, MemoryLength-60/100's cue and query (and
@@ -112,15 +110,15 @@ def cover_episodes(env_id: str, spec: common.AgentSpec) -> common.AgentSpec:
         return spec
     window = 1 << (need - 1).bit_length()
     kwargs = {**spec.kwargs, "batch_length": window, "batch_size": max(1, size * length // window)}
-    return common.AgentSpec(spec.name, spec.algo, kwargs)
+    return harness.AgentSpec(spec.name, spec.algo, kwargs)
 
 
-def agents(r2i: dict[str, Any], ppo: dict[str, Any]) -> list[common.AgentSpec]:
+def agents(r2i: dict[str, Any], ppo: dict[str, Any]) -> list[harness.AgentSpec]:
     """The three agents: R2I (S3M), the same with a GRU (DreamerV3), RecurrentPPO."""
     return [
-        common.AgentSpec("r2i", "r2i", {**r2i, "sequence_model": "s3m"}),
-        common.AgentSpec("dreamerv3-gru", "r2i", {**r2i, "sequence_model": "gru"}),
-        common.AgentSpec("recurrent-ppo", "recurrent-ppo", dict(ppo)),
+        harness.AgentSpec("r2i", "r2i", {**r2i, "sequence_model": "s3m"}),
+        harness.AgentSpec("dreamerv3-gru", "r2i", {**r2i, "sequence_model": "gru"}),
+        harness.AgentSpec("recurrent-ppo", "recurrent-ppo", dict(ppo)),
     ]
 
 
@@ -158,34 +156,6 @@ def finish(record: dict[str, Any]) -> dict[str, Any]:
     return record
 
 
-def run(
-    mode: str,
-    out: str | os.PathLike[str],
-    steps: int | None = None,
-    seeds: int | list[int] | None = None,
-    r2i_train_ratio: float | None = None,
-    command: str | None = None,
-    only_tasks: list[str] | None = None,
-    only_agents: list[str] | None = None,
-) -> dict[str, Any]:
-    """Run ``mode`` ("quick", "full" or "tiny"), write memory.json + memory.png, return it.
-
-    ``only_tasks`` / ``only_agents`` restrict the mode's grid to those task / agent names.
-    """
-    success_rule = {
-        "MemoryLength": f"final mean evaluation return >= {MEMORY_THRESHOLD}",
-        "DiscountingChain": f">= {BONUS_FRACTION:.0%} of final evaluation episodes return "
-        f"{BONUS_REWARD} (the bonus chain) rather than 1.0",
-    }
-    return common.run_benchmark(
-        "memory", mode, MODES[mode], out, agents, finish, plot, steps, seeds, r2i_train_ratio,
-        command, extra={"success_rule": success_rule, "r2i_window": f"cover_episodes: "
-        f"batch_length >= {COVER_EPISODES} episodes (power of two), same batch_size x "
-        "batch_length"}, adapt=None if mode == "tiny" else cover_episodes,
-        only_tasks=only_tasks, only_agents=only_agents,
-    )  # fmt: skip
-
-
 def summary(result: dict[str, Any]) -> list[dict[str, Any]]:
     """Per (agent, task): seeds, successes, final returns, env steps, mean wall time."""
     rows: dict[tuple[str, str], dict[str, Any]] = {}
@@ -201,7 +171,7 @@ def summary(result: dict[str, Any]) -> list[dict[str, Any]]:
 
 def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     """Success rate over seeds against memory length / delay, one line per agent."""
-    plt = common.pyplot()
+    plt = harness.pyplot()
     rows = summary(result)
     fig, axes = plt.subplots(1, 2, figsize=(10, 4))
     panels = (("MemoryLength", "memory length L"), ("DiscountingChain", "delay of the 1.1 chain"))
@@ -233,7 +203,7 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     fig.suptitle(f"memory.py ({result['mode']} mode): {b['env_steps']} env steps, "
                  f"{seeds} seed(s) per task; {m['cpu_model']} ({m['cpu_count']} cores, shared)",
                  fontsize=9)  # fmt: skip
-    common.save_figure(fig, path)
+    harness.save_figure(fig, path)
 
 
 def markdown(result: dict[str, Any]) -> str:
@@ -246,24 +216,33 @@ def markdown(result: dict[str, Any]) -> str:
         n = len(row["returns"])
         lines.append(
             f"| {row['agent']} | {row['task']} | {row['successes']}/{n} | "
-            f"{common.mean_sd(row['returns'])} | {int(np.mean(row['steps']))} | "
+            f"{harness.mean_sd(row['returns'])} | {int(np.mean(row['steps']))} | "
             f"{np.mean(row['wall']):.0f} |"
         )
     return "\n".join(lines)
 
 
-def mode_of(args: argparse.Namespace) -> str:
-    """The mode the flags pick: tiny, quick or (no flag) full."""
-    return "tiny" if args.tiny else "quick" if args.quick else "full"
+SUCCESS_RULE = {
+    "MemoryLength": f"final mean evaluation return >= {MEMORY_THRESHOLD}",
+    "DiscountingChain": f">= {BONUS_FRACTION:.0%} of final evaluation episodes return "
+    f"{BONUS_REWARD} (the bonus chain) rather than 1.0",
+}
+R2I_WINDOW = (f"cover_episodes: batch_length >= {COVER_EPISODES} episodes (power of two), same "
+              "batch_size x batch_length")  # fmt: skip
 
-
-def main(argv: list[str] | None = None) -> dict[str, Any]:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--quick", action="store_true", help="MemoryLength-10 and "
-                        "DiscountingChain-10, 1 seed, 2048 steps: at most 5 minutes")  # fmt: skip
-    parser.add_argument("--tiny", action="store_true", help="test-sized run (1 task)")
-    common.add_run_arguments(parser, "default 8")
-    return common.run_main("memory", parser, argv, mode_of, run, markdown, plot)
+STUDY = harness.GridStudy(
+    name="memory", doc=__doc__, modes=MODES, agents=agents, finish=finish, markdown=markdown,
+    plot=plot, default_mode="full",
+    flags=(("tiny", "test-sized run (1 task)"),
+           ("quick", "MemoryLength-10 and DiscountingChain-10, 1 seed, 2048 steps: at most 5 "
+            "minutes")),
+    train_ratio_default="default 8",
+    extra={"success_rule": SUCCESS_RULE, "r2i_window": R2I_WINDOW},
+    adapt=cover_episodes, plain_modes=("tiny",),  # the tiny mode keeps its own small windows
+)  # fmt: skip
+run = STUDY.run
+"""Run a mode ("quick", "full" or "tiny"); write memory.json + memory.png; return the result."""
+main = STUDY.main
 
 
 if __name__ == "__main__":

@@ -22,19 +22,19 @@ held-out data: 8 freshly seeded envs x ``--heldout-steps``; batches of 4 x 256 s
 Scores after each count in ``--updates``:
 
 * ``reward_accuracy``: balanced accuracy of the predicted reward's sign on held-out rewarded
-  steps whose answer was shown inside the window (``memory_scores.balanced_accuracy``; 0.5
+  steps whose answer was shown inside the window (``harness.scores.balanced_accuracy``; 0.5
   is chance);
 * ``probe_accuracy``: held-out linear-probe accuracy of the answer paid at step t (o_{t-k} on
   RepeatPrevious) from each part of the posterior state s_t (z, h, and x per SSM layer),
-  fitted on train windows (``memory_scores.ridge_probe``; 0.25 is chance);
+  fitted on train windows (``harness.scores.ridge_probe``; 0.25 is chance);
 * ``train_reward_accuracy``: the balanced accuracy on train windows (memorising shows as a
   train score far above the held-out one);
 * ``s_per_update`` (one core: run it under ``taskset -c N``) and ``flops_per_update`` (XLA's
   cost analysis of the compiled update).
 
-    python benchmarks/memory_capacity.py [--tiny] [--configs C1,C2] [--tasks T1,T2]
+    python -m benchmarks.memory_capacity [--tiny] [--configs C1,C2] [--tasks T1,T2]
         [--updates 1000,3000] [--seeds 0,1,2] [--train-steps N] [--out DIR] [--key NAME]
-    python benchmarks/memory_capacity.py --merge A.json B.json ... --out DIR
+    python -m benchmarks.memory_capacity --merge A.json B.json ... --out DIR
 
 writes ``<out>/<key>.json`` after every score (default key ``memory_capacity``), and with
 ``--merge`` the joined records, ``memory_capacity.png`` and the README verdict block.
@@ -46,25 +46,20 @@ import argparse
 import json
 import os
 import pathlib
-import sys
 import time
 from typing import Any
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-import common  # noqa: E402
 import gymnasium as gym  # noqa: E402
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
-import memory_scores  # noqa: E402
 import numpy as np  # noqa: E402
 
-from r2i_agent import world_model as wm_lib  # noqa: E402
-from r2i_agent.agent import Agent, guarded_update  # noqa: E402
-from r2i_agent.config import MEMORY_SIZES, R2IConfig, get_preset  # noqa: E402
+from benchmarks import harness  # noqa: E402
+from r2i_agent.agent import Agent  # noqa: E402
+from r2i_agent.config import R2IConfig, get_preset  # noqa: E402
 from r2i_agent.replay import SequenceReplay  # noqa: E402
-from r2i_agent.world_model import WorldModel, features, observe_batch  # noqa: E402
 
 N_ENVS = 8
 
@@ -187,45 +182,6 @@ def paid_answer_lag(batch: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarra
     return paid, valid, np.where(valid, paid_lag, -1)
 
 
-# Lag bins for the scores by lag: [1, 2), [2, 4), ..., [64, 128), [128, 256).
-LAG_EDGES = [1, 2, 4, 8, 16, 32, 64, 128, 256]
-
-
-def by_lag(
-    lags: tuple[np.ndarray, np.ndarray],
-    predicted: np.ndarray,
-    reward: np.ndarray,
-    parts: tuple[dict[str, np.ndarray], dict[str, np.ndarray]],
-    targets: tuple[np.ndarray, np.ndarray],
-) -> list[dict[str, Any]]:
-    """Balanced reward accuracy and the probe of the answer from h, per lag bin (a probe per
-    bin, fitted on the train rows of that bin): where a task's lag varies (Autoencode: 2j + 1 at
-    playback step j), this says which lags the world model holds. ``lags``, ``parts`` and
-    ``targets`` are (train, held-out) pairs; ``predicted`` and ``reward`` are held-out."""
-    rows = []
-    for low, high in zip(LAG_EDGES[:-1], LAG_EDGES[1:]):
-        train_in = (lags[0] >= low) & (lags[0] < high)
-        test_in = (lags[1] >= low) & (lags[1] < high)
-        if test_in.sum() < 8 or train_in.sum() < 8:
-            continue
-        probe = memory_scores.ridge_probe(
-            parts[0]["h"][train_in], targets[0][train_in], parts[1]["h"][test_in],
-            targets[1][test_in], 4,
-        )  # fmt: skip
-        rows.append({
-            "lags": [low, high - 1],
-            "scored_steps": int(test_in.sum()),
-            "reward_accuracy": memory_scores.balanced_accuracy(
-                predicted[test_in], reward[test_in], np.ones(int(test_in.sum()), bool)
-            ),
-            "probe_h": probe,
-        })  # fmt: skip
-    return rows
-
-
-# ---------------------------------------------------------------- model
-
-
 def build(
     config_name: str, batch: tuple[int, int], seed: int, env: gym.Env
 ) -> tuple[Agent, Any, dict]:
@@ -243,40 +199,6 @@ def build(
         sizes.update(layers=ssm.n_layers, P=ssm.state_size, dt_min=ssm.dt_min, dt_max=ssm.dt_max)
     sizes["params"] = int(sum(x.size for x in jax.tree.leaves(state.wm_params)))
     return agent, state, sizes
-
-
-def make_update(agent: Agent):
-    """One jitted world-model update: Eq. 4's loss on a batch, the guarded Adam step."""
-    wm_cfg = agent.config.world_model
-
-    def update(params, opt, rms, batch, key):
-        rms = wm_lib.update_reward_rms(wm_cfg, rms, batch["reward"], rms == 0)
-        scale = wm_lib.reward_scale(wm_cfg, rms)
-
-        def loss(p):
-            value, (metrics, _) = wm_lib.world_model_loss(p, agent.wm, batch, key, scale)
-            return value, metrics
-
-        (value, metrics), grads = jax.value_and_grad(loss, has_aux=True)(params)
-        params, opt, _ = guarded_update(agent.wm_tx, grads, opt, params, value)
-        return params, opt, rms, metrics
-
-    return jax.jit(update)
-
-
-def make_readout(agent: Agent):
-    """Posterior states and predicted rewards of a batch (jitted)."""
-    wm_cfg = agent.config.world_model
-
-    def readout(params, rms, batch):
-        post, _ = observe_batch(agent.wm, params, batch, jax.random.key(0))
-        logits, _ = agent.wm.apply(
-            params, features(post, wm_cfg.head_features), method=WorldModel.heads
-        )
-        scale = wm_lib.reward_scale(wm_cfg, rms)
-        return post, wm_lib.reward_mean(wm_cfg, logits, scale)
-
-    return jax.jit(readout)
 
 
 def flops(compiled_fn, *args) -> float | None:
@@ -301,7 +223,7 @@ def score(readout, params, rms, probe_train: list[dict], heldout: list[dict]) ->
         for batch in batches:
             post, pred = jax.device_get(readout(params, rms, model_batch(batch)))
             paid, valid, lag = paid_answer_lag(batch)
-            state = memory_scores.state_parts(post)
+            state = harness.scores.state_parts(post)
             parts.append({n: p[valid] for n, p in state.items()})
             targets.append(paid[valid])
             predicted.append(pred[valid])
@@ -313,17 +235,17 @@ def score(readout, params, rms, probe_train: list[dict], heldout: list[dict]) ->
     train_parts, train_y, train_pred, train_reward, train_lag = gathered[0]
     test_parts, test_y, predicted, reward, test_lag = gathered[1]
     return {
-        "by_lag": by_lag(
+        "by_lag": harness.scores.by_lag(
             (train_lag, test_lag), predicted, reward, (train_parts, test_parts), (train_y, test_y)
         ),  # fmt: skip
-        "reward_accuracy": memory_scores.balanced_accuracy(
+        "reward_accuracy": harness.scores.balanced_accuracy(
             predicted, reward, np.ones_like(reward, bool)
         ),
         # The same on windows of the train data: far above the held-out score is memorising.
-        "train_reward_accuracy": memory_scores.balanced_accuracy(
+        "train_reward_accuracy": harness.scores.balanced_accuracy(
             train_pred, train_reward, np.ones_like(train_reward, bool)
         ),
-        "probe_accuracy": memory_scores.probe_parts(train_parts, train_y, test_parts, test_y, 4),
+        "probe_accuracy": harness.scores.probe_parts(train_parts, train_y, test_parts, test_y, 4),
         "scored_steps": int(len(reward)),
     }
 
@@ -345,7 +267,7 @@ def run(
     heldout = collect(task, plan["heldout_steps"], seed=10_000 + seed)
     probe_train = [train.sample(cfg.batch_size, window) for _ in range(plan["probe_batches"])]
     held = [heldout.sample(cfg.batch_size, window) for _ in range(plan["heldout_batches"])]
-    update, readout = make_update(agent), make_readout(agent)
+    update, readout = harness.wm.make_update(agent), harness.wm.make_readout(agent)
     params, opt = state.wm_params, state.wm_opt
     rms = jnp.zeros((), jnp.float32)
     first = model_batch(train.sample(cfg.batch_size, window))
@@ -542,64 +464,15 @@ def table_with_train(records: list[dict]) -> str:
     return "\n".join(rows)
 
 
-def sizes_table(records: list[dict]) -> str:
-    """Markdown: what the cpu preset's memory rule (``R2IConfig.fit_memory_steps``) picks for
-    every bundled env that declares its memory demand, and what that world model costs (the
-    mean seconds per update of this study's records with the same sizes, one core)."""
-    import r2i_agent  # noqa: F401  (registers the envs)
-    from r2i_agent import bundled_ids
-
-    cpu = get_preset("cpu")
-    rows = ["| envs | past observations held at once (`memory_steps`) | S3M: layers x P x H | "
-            "world-model s per update (this study) | train_ratio | world-model s per env step |",
-            "|---|---|---|---|---|---|"]  # fmt: skip
-    groups: dict[tuple, list[tuple[str, int]]] = {}
-    others = []
-    for env_id in bundled_ids():
-        env = gym.make(env_id)
-        steps = getattr(env.unwrapped, "memory_steps", None)
-        env.close()
-        name = env_id.removeprefix("r2i/").removesuffix("-v0")
-        if steps is None:
-            others.append(name)
-            continue
-        fitted, _ = cpu.fit_memory_steps(steps)
-        wm = fitted.world_model
-        sizes = (wm.ssm.n_layers, wm.ssm.state_size, wm.units)
-        times = [r["s_per_update"] for r in records if r["model"] == "s3m"
-                 and (r["sizes"]["layers"], r["sizes"]["P"], r["sizes"]["units"]) == sizes
-                 and r["sizes"].get("dt_max") == wm.ssm.dt_max]  # fmt: skip
-        cost = f"{np.mean(times):.3f}" if times else "not measured"
-        ratio = fitted.train_ratio / (fitted.batch_size * fitted.batch_length)
-        per_step = f"{fitted.train_ratio:g} | {np.mean(times) * ratio:.3f}" if times else "- | -"
-        family = name.rstrip("0123456789").rstrip("-").removesuffix("-Easy")
-        family = family.removesuffix("-Medium").removesuffix("-Hard")
-        groups.setdefault((family, sizes, cost, per_step), []).append((name, steps))
-    for (_, sizes, cost, per_step), members in groups.items():
-        names = members[0][0] if len(members) == 1 else f"{members[0][0]} ... {members[-1][0]}"
-        low, high = min(s for _, s in members), max(s for _, s in members)
-        demand = f"{low}" if low == high else f"{low}-{high}"
-        if high > MEMORY_SIZES[-1][0]:
-            demand += f" (past the measured {MEMORY_SIZES[-1][0]}: the largest sizes)"
-        rows.append(f"| {names} ({len(members)}) | {demand} | {' x '.join(map(str, sizes))} | "
-                    f"{cost} | {per_step} |")  # fmt: skip
-    rows += ["", f"The other {len(others)} bundled ids ({', '.join(others[:3])}, ...) declare "
-             "no demand and keep the cpu preset's 2 x 64 x 128."]  # fmt: skip
-    return "\n".join(rows)
-
-
 def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     """Left: balanced accuracy against k, a line per config (largest update count). Right: the
     frontier, accuracy at k = 32 and 64 against seconds per update, S3M and GRU."""
-    plt = common.pyplot()
+    plt = harness.pyplot()
     fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.5))
     rows = summary(final(result["records"]))
     for config in dict.fromkeys(c for c, _, _ in rows):
-        points = sorted(
-            (task_k(t), np.mean(r["reward_accuracy"]))
-            for (c, t, _), r in rows.items()
-            if c == config and t != "autoencode"
-        )
+        mine = [(t, r) for (c, t, _), r in rows.items() if c == config and t != "autoencode"]
+        points = sorted((task_k(t), np.mean(r["reward_accuracy"])) for t, r in mine)
         if points:
             left.plot(*zip(*points), "o-" if config.startswith("s3m") else "s--", label=config)
     left.set_xscale("log", base=2)
@@ -611,14 +484,10 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
             continue
         marker = "o" if row["model"] == "s3m" else "s"
         color = "C0" if task == "repeat32" else "C3"
-        right.scatter(
-            row["s_per_update"],
-            np.mean(row["reward_accuracy"]),
-            marker=marker,
-            color=color,
-            facecolors=color if row["model"] == "s3m" else "none",
-        )
-        right.annotate(config, (row["s_per_update"], np.mean(row["reward_accuracy"])), fontsize=6)
+        point = (row["s_per_update"], np.mean(row["reward_accuracy"]))
+        right.scatter(*point, marker=marker, color=color,
+                      facecolors=color if row["model"] == "s3m" else "none")  # fmt: skip
+        right.annotate(config, point, fontsize=6)
     right.scatter([], [], marker="o", color="k", label="S3M")
     right.scatter([], [], marker="s", facecolors="none", color="k", label="GRU")
     right.scatter([], [], color="C0", label="k = 32")
@@ -626,15 +495,11 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     right.axhline(TARGET, color="grey", lw=0.8, ls=":")
     if any(t in ("repeat32", "repeat64") for _, t, _ in rows):
         right.set_xscale("log")
-    right.set(
-        xlabel="seconds per update (one core)",
-        ylabel="balanced reward accuracy",
-        ylim=(0.4, 1.02),
-        title="the frontier",
-    )
+    right.set(xlabel="seconds per update (one core)", ylabel="balanced reward accuracy",
+              ylim=(0.4, 1.02), title="the frontier")  # fmt: skip
     left.legend(fontsize=6)
     right.legend(fontsize=7)
-    common.save_figure(fig, path, dpi=110)
+    harness.save_figure(fig, path, dpi=110)
 
 
 def merge(paths: list[str], out: pathlib.Path, command: str) -> dict[str, Any]:
@@ -668,7 +533,7 @@ def merge(paths: list[str], out: pathlib.Path, command: str) -> dict[str, Any]:
 def write(result: dict[str, Any], out: pathlib.Path, key: str) -> None:
     out.mkdir(parents=True, exist_ok=True)
     result["verdict"] = verdict(result["records"])
-    common.write_json(out / f"{key}.json", result)
+    harness.write_json(out / f"{key}.json", result)
     if result["records"]:
         plot(result, out / f"{key}.png")
 
@@ -676,17 +541,17 @@ def write(result: dict[str, Any], out: pathlib.Path, key: str) -> None:
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--tiny", action="store_true", help="2 configs, repeat4, 4 updates")
-    parser.add_argument("--configs", type=common.comma_list, default=None)
-    parser.add_argument("--tasks", type=common.comma_list, default=None)
-    parser.add_argument("--updates", type=common.comma_list, default=None)
-    parser.add_argument("--seeds", type=common.comma_list, default=None)
+    parser.add_argument("--configs", type=harness.comma_list, default=None)
+    parser.add_argument("--tasks", type=harness.comma_list, default=None)
+    parser.add_argument("--updates", type=harness.comma_list, default=None)
+    parser.add_argument("--seeds", type=harness.comma_list, default=None)
     parser.add_argument("--train-steps", type=int, default=None, help="train steps per env")
-    parser.add_argument("--out", default=str(common.study_dir("memory_capacity")))
+    parser.add_argument("--out", default=str(harness.study_dir("memory_capacity")))
     parser.add_argument("--key", default="memory_capacity")
     parser.add_argument("--merge", nargs="+", default=None, metavar="JSON")
     args = parser.parse_args(argv)
     out = pathlib.Path(args.out)
-    command = common.command_line("memory_capacity.py", argv)
+    command = harness.command_line("memory_capacity", argv)
     if args.merge:
         return merge(args.merge, out, command)
     plan = dict(MODES["tiny" if args.tiny else "full"])
@@ -706,8 +571,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     result: dict[str, Any] = {
         "benchmark": "memory_capacity",
         "command": command,
-        **common.code_version(),
-        "machine": common.machine_info(),
+        **harness.code_version(),
+        "machine": harness.machine_info(),
         "plan": plan,
         "records": [],
     }

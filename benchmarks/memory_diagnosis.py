@@ -10,8 +10,8 @@ Tasks: ``xor`` is bsuite's memory_len (+1 iff the last action equals the remembe
 ``repeat`` is POPGym's RepeatPrevious with k = LENGTH (4, 32 or 64 for Easy, Medium, Hard),
 scored on every rewarded step (reward ±1/(N-k) for the suit seen k-1 steps earlier).
 
-    python benchmarks/memory_diagnosis.py [--quick] [--out benchmarks/results/memory_diagnosis]
-    python benchmarks/memory_diagnosis.py --variant TASK LENGTH OVERRIDES [--key KEY] [--steps N]
+    python -m benchmarks.memory_diagnosis [--quick] [--out benchmarks/results/memory_diagnosis]
+    python -m benchmarks.memory_diagnosis --variant TASK LENGTH OVERRIDES [--key KEY] [--steps N]
 
 writes ``memory_diagnosis.json`` and ``memory_diagnosis.png``; a single ``--variant`` writes
 ``<KEY>.json`` and ``.png`` instead (default key: ``<task><length>``, plus 6 hex digits of the
@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 from typing import Any
@@ -33,20 +32,17 @@ import numpy as np
 from stable_baselines3.common.vec_env import DummyVecEnv
 
 import r2i_agent  # noqa: F401  (registers the envs)
+from benchmarks import harness
 from r2i_agent import world_model as wm_lib
 from r2i_agent.config import get_preset
 from r2i_agent.envs.bsuite.memory_chain import MemoryChain
 from r2i_agent.train import Learner
 from r2i_agent.world_model import WorldModel, features, world_model_loss
 
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import common  # noqa: E402
-import memory_capacity  # noqa: E402
-
 # The cpu preset's sizes with the paper's (DreamerV3's) world-model loss; the cpu preset's own
 # loss changes are the overrides of CPU_LOSS.
 BASE = {"batch_size": 8, "batch_length": 32, "model_lr": 1e-3, "head_layers": 2,
-        **common.PAPER_LOSS}  # fmt: skip
+        **harness.PAPER_LOSS}  # fmt: skip
 CPU_LOSS = {
     "head_features": "full",
     "reward_head": "symlog_mse",
@@ -116,7 +112,7 @@ def run_variant(
     agent, cfg = learner.agent, learner.config
 
     wm_cfg = cfg.world_model
-    update = memory_capacity.make_update(agent)  # Eq. 4's loss, the guarded Adam step
+    update = harness.wm.make_update(agent)  # Eq. 4's loss, the guarded Adam step
 
     @jax.jit
     def reward_mean(params, rms, batch, key):
@@ -170,7 +166,7 @@ def plan(quick: bool) -> tuple[list[tuple[str, int, dict]], int, int]:
 
 
 def plot(results: list[dict], path: Path) -> None:
-    plt = common.pyplot()
+    plt = harness.pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     for r in results:
         extra = {k: v for k, v in r["overrides"].items() if k not in BASE or BASE[k] != v}
@@ -186,13 +182,13 @@ def plot(results: list[dict], path: Path) -> None:
         xlabel="world-model updates", ylabel="reward-sign accuracy, scored steps", ylim=(0.3, 1.02)
     )
     ax.legend(fontsize=7)
-    common.save_figure(fig, path, dpi=120)
+    harness.save_figure(fig, path, dpi=120)
 
 
 def main(argv: list[str] | None = None) -> dict:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="4 variants, 1500 updates each")
-    parser.add_argument("--out", default=str(common.study_dir("memory_diagnosis")))
+    parser.add_argument("--out", default=str(harness.study_dir("memory_diagnosis")))
     parser.add_argument("--key", default=None, help="a --variant's file name (see above)")
     parser.add_argument(
         "--variant",
@@ -212,13 +208,13 @@ def main(argv: list[str] | None = None) -> dict:
     results = [run_variant(t, m, o, steps, every) for t, m, o in variants]
     name = "memory_diagnosis"
     if args.variant:
-        name = common.variant_key(variants[0][2], args.key, f"{task}{length}")
+        name = harness.variant_key(variants[0][2], args.key, f"{task}{length}")
     report = {
-        "command": " ".join(["python benchmarks/memory_diagnosis.py", *(argv or sys.argv[1:])]),
-        "machine": common.machine_info(),
+        "command": harness.command_line("memory_diagnosis", argv),
+        "machine": harness.machine_info(),
         "results": results,
     }
-    common.write_json(out / f"{name}.json", report)
+    harness.write_json(out / f"{name}.json", report)
     plot(results, out / f"{name}.png")
     return report
 

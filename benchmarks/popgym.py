@@ -2,7 +2,7 @@
 
 One command::
 
-    python benchmarks/popgym.py [--quick | --full] [--out benchmarks/results/popgym] [--steps N]
+    python -m benchmarks.popgym [--quick | --full] [--out benchmarks/results/popgym] [--steps N]
                                 [--seeds K]
 
 Tasks: the bundled POPGym ports ``r2i/RepeatPrevious-*``, ``r2i/Autoencode-*`` and
@@ -23,7 +23,6 @@ Writes ``<out>/popgym.json`` and ``<out>/popgym.png`` and prints a markdown tabl
 
 from __future__ import annotations
 
-import argparse
 import math
 import os
 import pathlib
@@ -32,10 +31,10 @@ from typing import Any
 
 if "--full" not in sys.argv:  # the GPU mode leaves JAX its default backend
     os.environ.setdefault("JAX_PLATFORMS", "cpu")
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-import common  # noqa: E402
 import numpy as np  # noqa: E402
+
+from benchmarks import harness  # noqa: E402
 
 FAMILIES = ("RepeatPrevious", "Autoencode", "Concentration")
 LEVELS = ("Easy", "Medium", "Hard")
@@ -48,7 +47,7 @@ def task_list(levels: tuple[str, ...], families: tuple[str, ...] = FAMILIES) -> 
 
 # On the CPU, R2I runs the cpu preset at train_ratio 8 instead of the preset's 256 (which costs
 # ~0.2 s of gradient steps per env step on the shared 2-core machine): the compute budget of
-# benchmarks/memory.py, not a tuned value. --r2i-train-ratio changes it; --full uses the paper's.
+# the memory study, not a tuned value. --r2i-train-ratio changes it; --full uses the paper's.
 R2I_CPU = {"preset": "cpu", "train_ratio": 8}
 R2I_TINY = {"preset": "cpu", "batch_size": 2, "batch_length": 8, "learning_starts": 32,
             "train_ratio": 16}  # fmt: skip
@@ -67,11 +66,11 @@ MODES: dict[str, dict[str, Any]] = {
 }  # fmt: skip
 
 
-def agents(r2i: dict[str, Any], ppo: dict[str, Any]) -> list[common.AgentSpec]:
+def agents(r2i: dict[str, Any], ppo: dict[str, Any]) -> list[harness.AgentSpec]:
     """R2I (S3M) and RecurrentPPO."""
     return [
-        common.AgentSpec("r2i", "r2i", {**r2i, "sequence_model": "s3m"}),
-        common.AgentSpec("recurrent-ppo", "recurrent-ppo", dict(ppo)),
+        harness.AgentSpec("r2i", "r2i", {**r2i, "sequence_model": "s3m"}),
+        harness.AgentSpec("recurrent-ppo", "recurrent-ppo", dict(ppo)),
     ]
 
 
@@ -79,26 +78,6 @@ def finish(record: dict[str, Any]) -> dict[str, Any]:
     """Add the best evaluation return of the curve."""
     record["best_return"] = max(p["mean_return"] for p in record["curve"])
     return record
-
-
-def run(
-    mode: str,
-    out: str | os.PathLike[str],
-    steps: int | None = None,
-    seeds: int | list[int] | None = None,
-    r2i_train_ratio: float | None = None,
-    command: str | None = None,
-    only_tasks: list[str] | None = None,
-    only_agents: list[str] | None = None,
-) -> dict[str, Any]:
-    """Run ``mode`` ("default", "quick", "full" or "tiny"), write popgym.json + .png.
-
-    ``only_tasks`` / ``only_agents`` restrict the mode's grid to those task / agent names.
-    """
-    return common.run_benchmark(
-        "popgym", mode, MODES[mode], out, agents, finish, plot, steps, seeds, r2i_train_ratio,
-        command, eval_at_start=True, only_tasks=only_tasks, only_agents=only_agents,
-    )  # fmt: skip
 
 
 def curves(result: dict[str, Any], agent: str, task: str) -> tuple[np.ndarray, np.ndarray]:
@@ -114,7 +93,7 @@ def curves(result: dict[str, Any], agent: str, task: str) -> tuple[np.ndarray, n
 
 def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     """One panel per task: evaluation return against env steps, mean over seeds and range."""
-    plt = common.pyplot()
+    plt = harness.pyplot()
     tasks = result["budget"]["tasks"]
     ncols = min(3, len(tasks))
     nrows = math.ceil(len(tasks) / ncols)
@@ -139,7 +118,7 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     fig.suptitle(f"popgym.py ({result['mode']}): {len(b['seeds'])} seed(s), mean and range; "
                  f"{m['cpu_model']} ({m['cpu_count']} cores), jax {m['backend']}",
                  fontsize=9)  # fmt: skip
-    common.save_figure(fig, path)
+    harness.save_figure(fig, path)
 
 
 def markdown(result: dict[str, Any]) -> str:
@@ -159,27 +138,25 @@ def markdown(result: dict[str, Any]) -> str:
             curve = ", ".join(f"{s}: {v:.2f}" for s, v in zip(steps, returns.mean(0)))
             lines.append(
                 f"| {spec['name']} | {task} | {len(recs)} | "
-                f"{common.mean_sd([r['final_return'] for r in recs])} | "
-                f"{common.mean_sd([r['best_return'] for r in recs])} | "
+                f"{harness.mean_sd([r['final_return'] for r in recs])} | "
+                f"{harness.mean_sd([r['best_return'] for r in recs])} | "
                 f"{int(np.mean([r['env_steps'] for r in recs]))} | "
                 f"{np.mean([r['wall_s'] for r in recs]):.0f} | {curve} |"
             )
     return "\n".join(lines)
 
 
-def mode_of(args: argparse.Namespace) -> str:
-    """The mode the flags pick: quick, full, tiny or (no flag) default."""
-    return next((m for m in ("quick", "full", "tiny") if getattr(args, m)), "default")
-
-
-def main(argv: list[str] | None = None) -> dict[str, Any]:
-    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    size = parser.add_mutually_exclusive_group()
-    size.add_argument("--quick", action="store_true", help="Easy, 1 seed, 2048 steps (<= 5 min)")
-    size.add_argument("--full", action="store_true", help="all levels, paper preset (GPU)")
-    size.add_argument("--tiny", action="store_true", help="test-sized run (1 task)")
-    common.add_run_arguments(parser, "CPU default 8")
-    return common.run_main("popgym", parser, argv, mode_of, run, markdown, plot)
+STUDY = harness.GridStudy(
+    name="popgym", doc=__doc__, modes=MODES, agents=agents, finish=finish, markdown=markdown,
+    plot=plot, default_mode="default", exclusive_flags=True,
+    flags=(("quick", "Easy, 1 seed, 2048 steps (<= 5 min)"),
+           ("full", "all levels, paper preset (GPU)"),
+           ("tiny", "test-sized run (1 task)")),
+    train_ratio_default="CPU default 8", eval_at_start=True,
+)  # fmt: skip
+run = STUDY.run
+"""Run a mode ("default", "quick", "full" or "tiny"); write popgym.json + .png; return it."""
+main = STUDY.main
 
 
 if __name__ == "__main__":

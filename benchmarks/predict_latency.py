@@ -3,14 +3,15 @@
 
 One command::
 
-    python benchmarks/predict_latency.py [--baseline REV] [--settings cpu,width256]
+    python -m benchmarks.predict_latency [--baseline REV] [--settings cpu,width256]
                                          [--repeats 6] [--calls 50] [--out DIR] [--tiny]
 
-**Latency.** For every setting (``speed.SIZES``), sequence model and ``n_envs`` (1 and 8), each
+**Latency.** For every setting (``harness.SIZES``), sequence model and ``n_envs`` (1 and 8), each
 version builds ``R2I(env, n_envs, preset=..., sequence_model=...)`` through its own face in a
-worker process (``speed.compare_versions``: ``--baseline REV`` installed apart, the two
-workers alternating in ABBA order, never at once). A repeat times ``calls`` calls of
-``predict(obs, state=state, episode_start=...)``, numpy in and out, the state threaded along.
+worker process (``harness.SideBySide.compare``: ``--baseline REV`` installed apart, the two
+workers alternating in ABBA order, never at once; without it, this tree alone in this process).
+A repeat times ``calls`` calls of ``predict(obs, state=state, episode_start=...)``, numpy in and
+out, the state threaded along.
 The latency is the median over all timed calls.
 
 **Profile** (this tree only, 8 envs). The compiled policy step is timed alone on arrays already
@@ -25,7 +26,6 @@ reading that many weight bytes once takes on this machine. Writes ``predict_late
 from __future__ import annotations
 
 import argparse
-import contextlib
 import json
 import os
 import pathlib
@@ -35,9 +35,10 @@ import time
 from typing import Any
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+# No persistent compilation cache, here and in the workers (they inherit this environment).
+os.environ.setdefault("R2I_XLA_CACHE", "off")
 
-import common  # noqa: E402
+from benchmarks import harness  # noqa: E402
 
 MODELS = ("s3m", "gru")
 N_ENVS = (1, 8)
@@ -61,21 +62,20 @@ PARTS = (
 def build(task: dict[str, Any]) -> tuple[Any, Any, tuple]:
     """``R2I`` of the task, its first observation and the state after one ``predict``."""
     import numpy as np
-    import speed
 
     from r2i_agent.algorithm import R2I
 
     setting, n = task["setting"], task["n_envs"]
-    model = R2I(speed.ENV_ID, n_envs=n, seed=0, preset=speed.setting_preset(setting),
+    model = R2I(harness.ENV_ID, n_envs=n, seed=0, preset=harness.setting_preset(setting),
                 sequence_model=task["model"], buffer_size=4096, batch_size=2, batch_length=64,
-                **speed.SIZES[setting])  # fmt: skip
+                **harness.SIZES[setting])  # fmt: skip
     obs = model.env.reset()
     _, state = model.predict(obs, state=None, episode_start=np.ones(n, bool))
     return model, obs, state
 
 
 def predict_worker(task: dict[str, Any]) -> tuple[dict[str, Any], Any]:
-    """Worker factory (``speed.Worker``): ``serve({"calls": K})`` times K ``predict`` calls."""
+    """Worker factory (``harness.Worker``): ``serve({"calls": K})`` times K ``predict`` calls."""
     import numpy as np
 
     t0 = time.perf_counter()
@@ -133,7 +133,7 @@ def profile(setting: str, model_name: str, n_envs: int, calls: int) -> dict[str,
         _, holder[0] = model.predict(obs, state=holder[0], episode_start=starts)
 
     predict_ms = median_ms(call_predict, calls)
-    seconds = common.op_times(compiled, args, calls, part_of)
+    seconds = harness.op_times(compiled, args, calls, part_of)
     by_part = {part: 1e3 * sec for part, sec in seconds.items()}
     param_bytes = sum(x.nbytes for x in jax.tree.leaves(params))
     # The memory floor: (8, K) @ (K, N) float32 with K * N * 4 = the step's bytes accessed.
@@ -159,35 +159,21 @@ def profile(setting: str, model_name: str, n_envs: int, calls: int) -> dict[str,
 
 def run(settings: list[str], repeats: int, calls: int, baseline: str | None, out: str,
         command: str) -> dict[str, Any]:  # fmt: skip
-    import speed
-
-    out_dir = pathlib.Path(out)
-    out_dir.mkdir(parents=True, exist_ok=True)
-    path = out_dir / "predict_latency.json"
-    result: dict[str, Any] = {
-        "benchmark": "predict_latency", "command": command, "settings": settings,
-        "sizes": {s: speed.SIZES[s] for s in settings}, "repeats": repeats, "calls": calls,
-        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "code": common.code_version(),
-        "machine": common.machine_info(), "load_average_start": common.load_average(),
-        "latency": [], "profile": [], "partial": True,
-    }  # fmt: skip
-    t_start = time.perf_counter()
-    with contextlib.ExitStack() as stack:
-        base = None
-        if baseline is not None:
-            base = stack.enter_context(speed.installed_revision(baseline))
-            result["baseline"] = {k: v for k, v in base.items() if k != "site"}
+    """Time ``predict`` at every setting, model and ``n_envs`` (this tree against ``baseline``,
+    if one is given), then profile this tree's policy step; write predict_latency.json (after
+    every record) and .png; return the result."""
+    header = {"settings": settings, "sizes": {s: harness.SIZES[s] for s in settings},
+              "repeats": repeats, "calls": calls, "latency": [], "profile": []}  # fmt: skip
+    with harness.SideBySide("predict_latency", out, header, baseline, plot, command) as run:
+        result = run.result
         for setting in settings:
             for model_name in MODELS:
                 for n in N_ENVS:
-                    task = {"factory": "predict_latency:predict_worker", "setting": setting,
-                            "model": model_name, "n_envs": n}  # fmt: skip
+                    task = {"factory": "benchmarks.predict_latency:predict_worker",
+                            "setting": setting, "model": model_name, "n_envs": n}  # fmt: skip
                     rec: dict[str, Any] = {"setting": setting, "sequence_model": model_name,
                                            "n_envs": n}  # fmt: skip
-                    if base is None:
-                        sides = {"current": _alone(task, repeats, calls)}
-                    else:
-                        sides = speed.compare_versions(task, base, repeats, {"calls": calls})
+                    sides = run.compare(task, repeats, {"calls": calls})
                     for label, side in sides.items():
                         times = [t for reply in side["replies"] for t in reply["times_s"]]
                         rec[label] = {"median_ms": 1e3 * statistics.median(times),
@@ -200,23 +186,12 @@ def run(settings: list[str], repeats: int, calls: int, baseline: str | None, out
                         )
                     result["latency"].append(rec)
                     print(json.dumps(rec), flush=True)
-                    common.write_json(path, result)
+                    run.save()
         for setting in settings:
             for model_name in MODELS:
                 result["profile"].append(profile(setting, model_name, max(N_ENVS), calls))
-                common.write_json(path, result)
-    result["wall_s"] = time.perf_counter() - t_start
-    result["load_average_end"] = common.load_average()
-    result["partial"] = False
-    common.write_json(path, result)
-    plot(result, out_dir / "predict_latency.png")
+                run.save()
     return result
-
-
-def _alone(task: dict[str, Any], repeats: int, calls: int) -> dict[str, Any]:
-    """This tree's worker alone (no ``--baseline``), in this process."""
-    ready, serve = predict_worker(task)
-    return {"ready": ready, "replies": [serve({"calls": calls}) for _ in range(repeats)]}
 
 
 def markdown(result: dict[str, Any]) -> str:
@@ -246,7 +221,7 @@ def markdown(result: dict[str, Any]) -> str:
 
 
 def plot(result: dict[str, Any], path: pathlib.Path) -> None:
-    plt = common.pyplot()
+    plt = harness.pyplot()
     fig, (ax, bx) = plt.subplots(1, 2, figsize=(10, 3.4))
     recs = result["latency"]
     labels = [f"{r['setting']}\n{r['sequence_model']} x{r['n_envs']}" for r in recs]
@@ -272,7 +247,7 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     bx.set_ylabel("XLA op ms per policy step")
     bx.legend(fontsize=5)
     fig.suptitle("predict_latency.py", fontsize=9)
-    common.save_figure(fig, path)
+    harness.save_figure(fig, path)
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -283,11 +258,11 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--repeats", type=int, default=6)
     parser.add_argument("--calls", type=int, default=50)
     parser.add_argument("--tiny", action="store_true", help="test-sized: setting tiny, 3 calls")
-    parser.add_argument("--out", default=str(common.study_dir("predict_latency")))
+    parser.add_argument("--out", default=str(harness.study_dir("predict_latency")))
     args = parser.parse_args(args_in)
     settings = ["tiny"] if args.tiny else args.settings.split(",")
     repeats, calls = (1, 3) if args.tiny else (args.repeats, args.calls)
-    command = " ".join(["python", "benchmarks/predict_latency.py", *args_in])
+    command = harness.command_line("predict_latency", args_in)
     result = run(settings, repeats, calls, args.baseline, args.out, command)
     print(markdown(result))
     return result

@@ -2,7 +2,7 @@
 
 One command::
 
-    python benchmarks/soak.py [--quick | --tiny] [--steps N] [--out DIR]
+    python -m benchmarks.soak [--quick | --tiny] [--steps N] [--out DIR]
 
 A worker process trains ``R2I(task, preset="cpu", ...)`` in chunks of ``--chunk`` env steps;
 after each chunk it saves the model and the replay buffer (as ``CheckpointCallback`` with
@@ -43,9 +43,7 @@ import threading
 import time
 from typing import Any
 
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
-
-import common  # noqa: E402
+from benchmarks import harness
 
 TASK = "r2i/RepeatPrevious-Easy-v0"
 GROWTH_TARGET = 0.05
@@ -208,8 +206,8 @@ def run(mode: str, out: str | os.PathLike[str], steps: int | None = None) -> dic
         "mode": mode,
         "command": f"soak.run({mode!r})",
         "started": time.strftime("%Y-%m-%dT%H:%M:%S%z", time.localtime(t0)),
-        "machine": common.machine_info(),
-        "code": common.code_version(),
+        "machine": harness.machine_info(),
+        "code": harness.code_version(),
         "task": TASK,
         "preset": "cpu",
         "overrides": overrides,
@@ -279,7 +277,7 @@ def markdown(result: dict[str, Any]) -> str:
 
 
 def plot(result: dict[str, Any], path: pathlib.Path) -> None:
-    plt = common.pyplot()
+    plt = harness.pyplot()
     fig, ax = plt.subplots(figsize=(8, 4))
     for phase, colour in (("first", "tab:blue"), ("resumed", "tab:orange")):
         mine = [s for s in result["rss_samples"] if s["phase"] == phase]
@@ -294,7 +292,7 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     m = result["machine"]
     ax.set_title(f"soak.py ({result['mode']}): {result['final_env_steps']} env steps, "
                  f"{m['cpu_model']} ({m['cpu_count']} cores, shared)", fontsize=9)  # fmt: skip
-    common.save_figure(fig, path)
+    harness.save_figure(fig, path)
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -302,7 +300,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--quick", action="store_true", help="20k env steps")
     parser.add_argument("--tiny", action="store_true", help="test-sized run")
     parser.add_argument("--steps", type=int, default=None, help="env steps in all")
-    parser.add_argument("--out", default=str(common.study_dir("soak")))
+    parser.add_argument("--out", default=str(harness.study_dir("soak")))
     rescore = "recompute the growth of <out>/soak.json from its samples"
     parser.add_argument("--rescore", action="store_true", help=rescore)
     args = parser.parse_args(argv)
@@ -311,15 +309,15 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         result = json.loads(path.read_text())
         result["growth"] = [growth(result["rss_samples"], g["phase"], g["from_env_steps"])
                             for g in result["growth"]]  # fmt: skip
-        result["rescore_command"] = common.command_line("soak.py", argv)
+        result["rescore_command"] = harness.command_line("soak", argv)
         path.write_text(json.dumps(result, indent=1) + "\n")
-        common.print_report(result, markdown(result), args.out, "soak")
+        harness.print_report(result, markdown(result), args.out, "soak")
         return result
     mode = "tiny" if args.tiny else "quick" if args.quick else "full"
     result = run(mode, args.out, args.steps)
-    result["command"] = common.command_line("soak.py", argv)
+    result["command"] = harness.command_line("soak", argv)
     (pathlib.Path(args.out) / "soak.json").write_text(json.dumps(result, indent=1) + "\n")
-    common.print_report(result, markdown(result), args.out, "soak")
+    harness.print_report(result, markdown(result), args.out, "soak")
     return result
 
 

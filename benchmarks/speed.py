@@ -2,7 +2,7 @@
 
 One command::
 
-    python benchmarks/speed.py [--quick | --gpu | --cpu | --anchor] [--baseline REV] [--out DIR]
+    python -m benchmarks.speed [--quick | --gpu | --cpu | --anchor] [--baseline REV] [--out DIR]
 
 For every (setting, batch shape) it builds three agents, ``s3m`` (parallel scan), ``gru`` and
 ``s3m`` with ``scan="sequential"``, compiles their functions, then times them *interleaved*
@@ -30,88 +30,40 @@ agent through that version's ``R2I(env, preset=..., **overrides)``, compiles its
 one random batch and then times ``--calls`` steps per repeat, the two workers taking turns
 (ABBA order), so the ``baseline_over_current`` ratios come from one run. A setting the old
 version cannot build (an unknown config field) is recorded as ``unsupported`` with its error.
-``benchmarks/throughput.py`` uses the same machinery (:func:`installed_revision`,
-:class:`Worker`, :func:`compare_versions`) for ``learn()``'s env steps per second.
+The machinery (the installer, the workers, the FLOP counting) is the harness's
+(:mod:`benchmarks.harness`); the studies ``throughput``, ``predict_latency`` and
+``compile_time`` share it through the same side-by-side runner, ``harness.SideBySide``.
 """
 
 from __future__ import annotations
 
 import argparse
-import contextlib
-import importlib
-import json
 import os
 import pathlib
 import resource
 import statistics
-import subprocess
-import sys
-import tarfile
-import tempfile
 import time
-import traceback
-from collections.abc import Callable, Iterator
+from collections.abc import Callable
 from typing import Any
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
 # Compile times are cold compiles: R2I's persistent compilation cache stays off here and in
 # the --baseline workers (they inherit this environment).
 os.environ.setdefault("R2I_XLA_CACHE", "off")
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
 import gymnasium as gym  # noqa: E402
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 import optax  # noqa: E402
-from common import (  # noqa: E402
-    code_version,
-    load_average,
-    machine_info,
-    print_report,
-    pyplot,
-    save_figure,
-    study_dir,
-    write_json,
-)
-from jax.extend import core as jcore  # noqa: E402
 
 import r2i_agent  # noqa: E402,F401  (registers the r2i/ envs)
+from benchmarks import harness  # noqa: E402
 from r2i_agent.agent import Agent  # noqa: E402
 from r2i_agent.config import get_preset  # noqa: E402
 from r2i_agent.world_model import world_model_loss  # noqa: E402
 
-ENV_ID = "r2i/RepeatPrevious-Easy-v0"
-
-# Sizes: config field overrides on the "small-memory" preset (on PRESETS[setting] where named).
-SIZES: dict[str, dict[str, Any]] = {
-    # The issue's anchor: the reference's POPGym config shrunk to width 256.
-    "width256": dict(
-        units=256, deter=256, state_size=256, n_layers=3, encoder_units=256, head_units=256,
-        decoder_units=256, actor_units=256, policy_features="hidden", imag_horizon=15,
-    ),
-    # The sizes the reference's POPGym config really produces (MLPs 512 wide).
-    "popgym512": dict(
-        units=512, deter=1024, state_size=128, n_layers=3, encoder_units=512, head_units=512,
-        actor_units=512, policy_features="hidden", imag_horizon=15,
-    ),
-    # The "cpu" preset as it is (its sizes; the batch shapes come from the plan).
-    "cpu": {},
-    # For the test only.
-    "tiny": dict(
-        units=16, deter=16, state_size=8, n_layers=1, n_blocks=1, stoch=4, classes=4,
-        encoder_units=16, decoder_units=16, head_units=16, head_layers=1, actor_units=16,
-        actor_layers=1,
-        reward_bins=17, policy_features="hidden", imag_horizon=3,
-    ),
-}  # fmt: skip
-
-PRESETS = {"cpu": "cpu"}  # the preset each setting overrides, when not "small-memory"
-
-
-def setting_preset(setting: str) -> str:
-    return PRESETS.get(setting, "small-memory")
-
+ENV_ID, SIZES, setting_preset = harness.ENV_ID, harness.SIZES, harness.setting_preset
 
 # (setting, [(batch_size, batch_length), ...]) per mode.
 PLANS: dict[str, list[tuple[str, list[tuple[int, int]]]]] = {
@@ -128,104 +80,13 @@ PLANS: dict[str, list[tuple[str, list[tuple[int, int]]]]] = {
     "tiny": [("tiny", [(2, 4)])],
 }
 REPEATS = {"quick": 2, "full": 5, "gpu": 5, "cpu": 4, "anchor": 3, "tiny": 1}
-BASELINE_CALLS = {
-    "quick": 3,
-    "full": 3,
-    "gpu": 3,
-    "cpu": 5,
-    "anchor": 2,
-    "tiny": 2,
-}  # train steps per repeat
+# Train steps per repeat of the --baseline part.
+BASELINE_CALLS = {"quick": 3, "full": 3, "gpu": 3, "cpu": 5, "anchor": 2, "tiny": 2}
 VARIANTS = (("s3m", "parallel"), ("gru", "parallel"), ("s3m", "sequential"))
-
-
-# --------------------------------------------------------------------------- machine
-
-
-def _timed(fn, *args) -> tuple[float, Any]:
-    t = time.perf_counter()
-    out = jax.block_until_ready(fn(*args))
-    return time.perf_counter() - t, out
-
-
-def matmul_peak(n: int, repeats: int) -> dict[str, Any]:
-    """FLOP/s of one large float32 matmul, the machine's practical peak."""
-    a = jax.random.normal(jax.random.key(0), (n, n), jnp.float32)
-    b = jax.random.normal(jax.random.key(1), (n, n), jnp.float32)
-    f = jax.jit(jnp.matmul).lower(a, b).compile()
-    jax.block_until_ready(f(a, b))
-    times = [_timed(f, a, b)[0] for _ in range(repeats)]
-    return {"n": n, "times_s": times, "flops": 2.0 * n**3, "flops_per_s": 2.0 * n**3 / min(times)}
-
-
-# --------------------------------------------------------------------------- FLOPs
-
-
-def _cost_flops(compiled: Any) -> float:
-    cost = compiled.cost_analysis()
-    if isinstance(cost, list | tuple):  # older jax: one dict per computation
-        cost = cost[0]
-    return float(cost.get("flops", 0.0))
-
-
-def xla_counts_loop_body_once() -> dict[str, Any]:
-    """Does XLA's cost analysis count a ``lax.scan`` body once or per iteration? (toy check)"""
-    x = jnp.ones((64, 64), jnp.float32)
-
-    def looped(x):
-        return jax.lax.scan(lambda c, _: (jnp.tanh(c @ c), None), x, None, length=8)[0]
-
-    loop = _cost_flops(jax.jit(looped).lower(x).compile())
-    body = _cost_flops(jax.jit(lambda c: jnp.tanh(c @ c)).lower(x).compile())
-    ratio = loop / body
-    return {"loop_length": 8, "loop_flops": loop, "body_flops": body, "counted_times": ratio,
-            "counts_body_once": bool(ratio < 1.5)}  # fmt: skip
-
-
-def _body_cost(closed: Any) -> float:
-    avals = [jax.ShapeDtypeStruct(v.aval.shape, v.aval.dtype) for v in closed.jaxpr.invars]
-    return _cost_flops(jax.jit(jcore.jaxpr_as_fun(closed)).lower(*avals).compile())
-
-
-def _loop_correction(jaxpr: Any, stats: dict[str, int]) -> float:
-    """FLOPs XLA leaves out: (length - 1) more copies of every scan body, nested included."""
-    extra = 0.0
-    for eqn in jaxpr.eqns:
-        name = eqn.primitive.name
-        if name == "scan":
-            body, length = eqn.params["jaxpr"], int(eqn.params["length"])
-            inner = _loop_correction(body.jaxpr, stats)
-            extra += length * inner + (length - 1) * _body_cost(body)
-            stats["scans"] += 1
-        elif name == "while":
-            stats["uncorrected_whiles"] += 1  # trip count unknown statically
-        elif name == "cond":
-            extra += max(_loop_correction(b.jaxpr, stats) for b in eqn.params["branches"])
-        else:
-            for sub in jcore.jaxprs_in_params(eqn.params):
-                extra += _loop_correction(sub, stats)
-    return extra
-
-
-def count_flops(fn: Any, compiled: Any, args: tuple, body_once: bool) -> dict[str, Any]:
-    raw = _cost_flops(compiled)
-    stats = {"scans": 0, "uncorrected_whiles": 0}
-    extra = 0.0
-    if body_once:
-        extra = _loop_correction(jax.make_jaxpr(fn)(*args).jaxpr, stats)
-    return {"xla_flops": raw, "loop_correction": extra, "flops": raw + extra, **stats}
-
-
-def memory(compiled: Any) -> dict[str, Any]:
-    m = compiled.memory_analysis()
-    if m is None:
-        return {}
-    fields = ("argument", "output", "alias", "temp", "generated_code")
-    out = {f"{f}_bytes": int(getattr(m, f"{f}_size_in_bytes", 0)) for f in fields}
-    out["peak_bytes"] = (
-        out["argument_bytes"] + out["output_bytes"] + out["temp_bytes"] - out["alias_bytes"]
-    )
-    return out
+MODE_FLAGS = (("quick", "reduced set, at most 5 minutes"),
+              ("gpu", "the GPU recipe (paper-size settings)"),
+              ("cpu", "the cpu preset at its three windows"),
+              ("anchor", "width256 at 4 x 1024 alone"), ("tiny", "test-sized run"))  # fmt: skip
 
 
 # --------------------------------------------------------------------------- one variant
@@ -246,7 +107,7 @@ class Variant:
         agent = self.agent = Agent(self.config, env.observation_space, env.action_space)
         env.close()
         key = jax.random.key(0)
-        self.batch = jax.device_put(random_batch(agent, batch_size, batch_length))
+        self.batch = jax.device_put(harness.random_batch(agent, batch_size, batch_length))
         self.key = key
         self.funcs: dict[str, dict[str, Any]] = {}
         self.args: dict[str, tuple] = {}
@@ -284,9 +145,9 @@ class Variant:
             compiled = lowered.compile()
             t2 = time.perf_counter()
             info: dict[str, Any] = {"lower_s": t1 - t0, "compile_s": t2 - t1}
-            info["memory"] = memory(compiled)
+            info["memory"] = harness.compiled_memory(compiled)
             if with_flops:
-                info["flops"] = count_flops(fn, compiled, args, body_once)
+                info["flops"] = harness.count_flops(fn, compiled, args, body_once)
             self.compiled[name] = compiled
             self.args[name] = args
             first = self.call(name)
@@ -295,7 +156,7 @@ class Variant:
             self.times[name] = []
 
     def call(self, name: str) -> float:
-        dt, out = _timed(self.compiled[name], *self.args[name])
+        dt, out = harness.timed(self.compiled[name], *self.args[name])
         if name == "train_step":  # the state is donated: thread it through
             self.args[name] = (out[0], *self.args[name][1:])
         elif name == "wm_step":
@@ -312,17 +173,6 @@ class Variant:
                 info["flops_per_s"] = info["flops"]["flops"] / med
             out[name] = info
         return out
-
-
-def random_batch(agent: Any, batch_size: int, batch_length: int) -> dict[str, np.ndarray]:
-    """A replay-shaped batch of random actions (0-3), observations and rewards (seed 0)."""
-    rng = np.random.default_rng(0)
-    batch = agent.dummy_batch(batch_size, batch_length)
-    batch["action"] = rng.integers(0, 4, batch["action"].shape).astype(batch["action"].dtype)
-    for k in agent.obs_spec.keys:
-        batch[k.name] = rng.random(batch[k.name].shape).astype(k.dtype)
-    batch["reward"] = rng.random(batch["reward"].shape).astype(np.float32)
-    return batch
 
 
 def compile_total(info: dict[str, Any], median_s: float) -> float:
@@ -383,278 +233,14 @@ def sampler_comparison(setting: str, starts: int, repeats: int) -> dict[str, Any
         jax.block_until_ready(fn(keys[0], logits))
     for key in keys[1:]:
         for name, fn in fns.items():
-            times[name].append(_timed(fn, key, logits)[0])
+            times[name].append(harness.timed(fn, key, logits)[0])
     med = {name: statistics.median(t) for name, t in times.items()}
     return {"setting": setting, "shape": list(logits.shape), "times_s": times,
             "categorical_ms": 1e3 * med["categorical"], "inverse_cdf_ms": 1e3 * med["inverse_cdf"],
             "categorical_over_inverse_cdf": med["categorical"] / med["inverse_cdf"]}  # fmt: skip
 
 
-# --------------------------------------------------------------------------- other versions
-
-WORKER_TAG = "@@speed-worker@@ "
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-VERSIONS = ("current", "baseline")
-
-
-def _git(*args: str) -> str:
-    return subprocess.run(["git", *args], cwd=ROOT, capture_output=True, text=True,
-                          check=True).stdout.strip()  # fmt: skip
-
-
-def module_file(site: str | os.PathLike[str] | None, cwd: str | os.PathLike[str]) -> str:
-    """``r2i_agent.__file__`` as a worker with ``site`` (None: this install) imports it."""
-    code = "import r2i_agent; print(r2i_agent.__file__)"
-    cmd = [sys.executable, "-c", code]
-    done = subprocess.run(cmd, cwd=cwd, env=worker_env(site), capture_output=True, text=True)
-    if done.returncode:
-        raise RuntimeError(f"importing r2i_agent failed:\n{done.stderr[-2000:]}")
-    return done.stdout.strip().splitlines()[-1]
-
-
-def install_revision(rev: str, root: str | os.PathLike[str]) -> dict[str, Any]:
-    """Check ``rev`` out into ``root/src`` and install it apart into ``root/site``.
-
-    ``git archive`` of the commit (no worktree is registered in the shared repository), then
-    ``pip install --no-deps --no-build-isolation --target root/site`` (not editable: commits
-    before issue 31 mapped top-level envs/ and wrappers/ folders into ``r2i_agent``, so a plain
-    ``PYTHONPATH`` to their checkout would not import). A worker with ``PYTHONPATH=root/site`` and
-    its working folder outside the repository imports that copy (``PYTHONPATH`` precedes the
-    editable install's finder, which ``sys.meta_path`` consults after the path); the returned
-    ``module_file`` is checked to lie under ``site``.
-    """
-    root = pathlib.Path(root)
-    t0 = time.perf_counter()
-    commit = _git("rev-parse", "--verify", f"{rev}^{{commit}}")
-    src, site = root / "src", root / "site"
-    src.mkdir(parents=True)
-    archive = subprocess.run(["git", "archive", "--format=tar", commit], cwd=ROOT,
-                             capture_output=True, check=True).stdout  # fmt: skip
-    with tarfile.open(fileobj=__import__("io").BytesIO(archive)) as tar:
-        tar.extractall(src, filter="data")
-    cmd = [sys.executable, "-m", "pip", "install", "--quiet", "--no-deps",
-           "--no-build-isolation", "--no-compile", "--target", str(site), str(src)]  # fmt: skip
-    done = subprocess.run(cmd, cwd=root, capture_output=True, text=True)
-    if done.returncode:
-        raise RuntimeError(f"pip install of {rev} ({commit}) failed:\n{done.stderr[-3000:]}")
-    found = module_file(site, root)
-    if not pathlib.Path(found).resolve().is_relative_to(site.resolve()):
-        raise RuntimeError(f"a worker with PYTHONPATH={site} imports {found}, not the copy")
-    return {"rev": rev, "commit": commit, "site": str(site), "module_file": found,
-            "install_s": time.perf_counter() - t0}  # fmt: skip
-
-
-@contextlib.contextmanager
-def installed_revision(rev: str) -> Iterator[dict[str, Any]]:
-    """:func:`install_revision` into a temporary folder, removed afterwards."""
-    with tempfile.TemporaryDirectory(prefix="r2i-baseline-") as tmp:
-        yield install_revision(rev, tmp)
-
-
-def worker_env(site: str | os.PathLike[str] | None) -> dict[str, str]:
-    """The environment of a worker: ``PYTHONPATH`` is ``site`` alone (or unset: this tree)."""
-    env = dict(os.environ)
-    env.pop("PYTHONPATH", None)
-    if site is not None:
-        env["PYTHONPATH"] = str(site)
-    env.setdefault("JAX_PLATFORMS", "cpu")
-    return env
-
-
-class WorkerError(RuntimeError):
-    pass
-
-
-class Worker:
-    """A ``speed.py --worker`` process: one JSON line in (the task), then one JSON reply line
-    per request line; the worker's own stdout and stderr go to ``log``.
-
-    ``task["factory"]`` is ``"module:function"`` of a benchmark script; the function gets the
-    task and returns ``(info, serve)``: ``info`` goes back at once (``ready``), ``serve(request)``
-    answers every later request. A task the version cannot build answers ``{"error": ...}``.
-    """
-
-    def __init__(self, label: str, task: dict[str, Any], site: str | None, workdir: str) -> None:
-        self.label = label
-        self.log_path = pathlib.Path(workdir) / f"{label}.log"
-        self._log = open(self.log_path, "w")  # noqa: SIM115  (closed in close())
-        self.proc = subprocess.Popen(
-            [sys.executable, str(pathlib.Path(__file__).resolve()), "--worker"],
-            stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=self._log, cwd=workdir,
-            env=worker_env(site), text=True,
-        )  # fmt: skip
-        self.ready = self.ask(task)
-
-    def log_tail(self, n: int = 3000) -> str:
-        self._log.flush()
-        return self.log_path.read_text(errors="replace")[-n:]
-
-    def ask(self, message: dict[str, Any]) -> dict[str, Any]:
-        assert self.proc.stdin is not None and self.proc.stdout is not None
-        try:
-            self.proc.stdin.write(json.dumps(message) + "\n")
-            self.proc.stdin.flush()
-        except BrokenPipeError:
-            raise WorkerError(f"{self.label} worker died:\n{self.log_tail()}") from None
-        while True:
-            line = self.proc.stdout.readline()
-            if not line:
-                raise WorkerError(f"{self.label} worker died:\n{self.log_tail()}")
-            if line.startswith(WORKER_TAG):
-                reply = json.loads(line[len(WORKER_TAG) :])
-                if "error" in reply and "ready" in reply:
-                    raise WorkerError(f"{self.label} worker: {reply['error']}")
-                return reply
-
-    def close(self) -> None:
-        if self.proc.poll() is None:
-            with contextlib.suppress(BrokenPipeError, OSError):
-                assert self.proc.stdin is not None
-                self.proc.stdin.write(json.dumps({"op": "quit"}) + "\n")
-                self.proc.stdin.close()
-            try:
-                self.proc.wait(timeout=60)
-            except subprocess.TimeoutExpired:
-                self.proc.kill()
-                self.proc.wait()
-        self._log.close()
-
-
-def worker_main() -> None:
-    """The worker side of :class:`Worker` (``speed.py --worker``)."""
-    proto = os.fdopen(os.dup(1), "w", buffering=1)
-    os.dup2(2, 1)  # what the libraries print goes to the log, not into the replies
-    sys.stdout = sys.stderr
-
-    def say(obj: dict[str, Any]) -> None:
-        proto.write(WORKER_TAG + json.dumps(obj, default=str) + "\n")
-        proto.flush()
-
-    task = json.loads(sys.stdin.readline())
-    try:
-        module, name = task["factory"].split(":")
-        info, serve = getattr(importlib.import_module(module), name)(task)
-    except Exception as e:  # a version that cannot build the task: say why
-        say({"error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc()[-3000:]})
-        return
-    say({**info, "module_file": r2i_agent.__file__, "pid": os.getpid()})
-    for line in sys.stdin:
-        request = json.loads(line)
-        if request.get("op") == "quit":
-            break
-        try:
-            say(serve(request))
-        except Exception as e:
-            say({"error": f"{type(e).__name__}: {e}", "ready": False,
-                 "traceback": traceback.format_exc()[-3000:]})  # fmt: skip
-            return
-
-
-def compare_versions(
-    task: dict[str, Any],
-    baseline: dict[str, Any],
-    repeats: int,
-    request: dict[str, Any],
-    on_reply: Callable[[str, int, dict[str, Any]], None] | None = None,
-) -> dict[str, Any]:
-    """Run ``task`` in a worker of this tree and one of the installed ``baseline`` (started in
-    turn, so their builds and compiles do not overlap), then send ``request`` ``repeats`` times
-    to each, alternating in ABBA order (current first on even repeats): the two never run at
-    once. Returns ``{"current": {...}, "baseline": {...}}``, each with its ``ready`` info and its
-    ``replies``, or ``unsupported`` (the error) where that version could not build the task."""
-    sites = {"current": None, "baseline": baseline["site"]}
-    out: dict[str, dict[str, Any]] = {}
-    workers: dict[str, Worker] = {}
-    with tempfile.TemporaryDirectory(prefix="r2i-worker-") as workdir:
-        try:
-            for label in VERSIONS:
-                t = time.perf_counter()
-                w = Worker(label, task, sites[label], workdir)
-                ready = dict(w.ready, startup_s=time.perf_counter() - t)
-                if "error" in ready:
-                    out[label] = {"unsupported": ready["error"], "trace": ready.get("traceback")}
-                    w.close()
-                    continue
-                site, found = sites[label], pathlib.Path(ready["module_file"]).resolve()
-                if site is not None and not found.is_relative_to(pathlib.Path(site).resolve()):
-                    raise WorkerError(f"the baseline worker imported {found}, not {site}")
-                workers[label] = w
-                out[label] = {"ready": ready, "replies": []}
-            for r in range(repeats):
-                order = [v for v in (VERSIONS if r % 2 == 0 else VERSIONS[::-1]) if v in workers]
-                for label in order:
-                    reply = workers[label].ask(request)
-                    if "error" in reply:
-                        raise WorkerError(f"{label} worker: {reply['error']}")
-                    out[label]["replies"].append(reply)
-                    if on_reply is not None:
-                        on_reply(label, r, reply)
-        finally:
-            for w in workers.values():
-                w.close()
-    return out
-
-
-def compiled_train_step(
-    env_id: str, preset: str, overrides: dict[str, Any], batch_size: int, batch_length: int
-) -> dict[str, Any]:
-    """This version's ``R2I(env_id, preset=..., **overrides)`` and its jitted train step,
-    lowered and compiled on one random batch of the given shape (the face's own window is
-    not used). Returns the model, ``compiled``, its ``args`` (state, batch, key), and the
-    seconds of ``lower_s`` and ``compile_s``. Used by both versions' workers and by
-    ``compile_time.py``, so it calls only what every version's face has."""
-    from r2i_agent import R2I
-
-    model = R2I(env_id, preset=preset, seed=0, **overrides)
-    agent = model._agent
-    batch = jax.device_put(random_batch(agent, batch_size, batch_length))
-    key = jax.random.key(0)
-    t0 = time.perf_counter()
-    lowered = agent.train_step.lower(model.train_state, batch, key)
-    t1 = time.perf_counter()
-    compiled = lowered.compile()
-    t2 = time.perf_counter()
-    return {"model": model, "compiled": compiled, "args": (model.train_state, batch, key),
-            "lower_s": t1 - t0, "compile_s": t2 - t1}  # fmt: skip
-
-
-def train_step_worker(task: dict[str, Any]) -> tuple[dict[str, Any], Callable]:
-    """Worker factory: :func:`compiled_train_step` of the task, then ``serve({"calls": K})``
-    times K steps."""
-    built = compiled_train_step(task["env_id"], task["preset"], task["overrides"],
-                                task["batch_size"], task["batch_length"])  # fmt: skip
-    compiled, model = built["compiled"], built["model"]
-    state, batch, key = built["args"]
-    compile_s = built["lower_s"] + built["compile_s"]
-    first_s, (state, _) = _timed(compiled, state, batch, key)
-    holder = [state]
-
-    def serve(request: dict[str, Any]) -> dict[str, Any]:
-        times = []
-        for _ in range(int(request["calls"])):
-            dt, (holder[0], _) = _timed(compiled, holder[0], batch, key)
-            times.append(dt)
-        return {"times_s": times}
-
-    cfg = model.config
-    info = {"compile_s": compile_s, "first_call_s": first_s,
-            "face_window": [cfg.batch_size, cfg.batch_length]}  # fmt: skip
-    return info, serve
-
-
-def _version_summary(side: dict[str, Any]) -> dict[str, Any]:
-    if "unsupported" in side:
-        return {"unsupported": side["unsupported"]}
-    times = [t for reply in side["replies"] for t in reply["times_s"]]
-    return {
-        "module_file": side["ready"]["module_file"],
-        "compile_s": side["ready"]["compile_s"],
-        "first_call_s": side["ready"]["first_call_s"],
-        "face_window": side["ready"]["face_window"],
-        "times_s": times,
-        "repeat_median_ms": [1e3 * statistics.median(r["times_s"]) for r in side["replies"]],
-        "train_step_ms": 1e3 * statistics.median(times) if times else None,
-    }
+# --------------------------------------------------------------------------- --baseline
 
 
 def baseline_train_steps(
@@ -662,24 +248,8 @@ def baseline_train_steps(
     save: Callable[[list[dict[str, Any]]], None] | None = None,
 ) -> list[dict[str, Any]]:  # fmt: skip
     """The s3m train step of every (setting, shape) of plan ``mode``, this tree against the
-    installed ``baseline``, in alternating workers (:func:`compare_versions`)."""
-    records: list[dict[str, Any]] = []
-    for setting, shapes in PLANS[mode]:
-        for b, t in shapes:
-            task = {"factory": "speed:train_step_worker", "env_id": ENV_ID,
-                    "preset": setting_preset(setting), "overrides": SIZES[setting],
-                    "batch_size": b, "batch_length": t}  # fmt: skip
-            sides = compare_versions(task, baseline, repeats, {"calls": calls})
-            rec: dict[str, Any] = {"setting": setting, "preset": task["preset"],
-                                   "batch_size": b, "batch_length": t, "repeats": repeats,
-                                   "calls_per_repeat": calls}  # fmt: skip
-            rec.update({label: _version_summary(sides[label]) for label in VERSIONS})
-            cur, old = rec["current"].get("train_step_ms"), rec["baseline"].get("train_step_ms")
-            rec["baseline_over_current"] = old / cur if cur and old else None
-            records.append(rec)
-            if save is not None:
-                save(records)
-    return records
+    installed ``baseline`` (``harness.train_steps_side_by_side``)."""
+    return harness.train_steps_side_by_side(PLANS[mode], baseline, repeats, calls, save)
 
 
 # --------------------------------------------------------------------------- run
@@ -700,22 +270,12 @@ def run(
     ``baseline``: a git revision whose train step is timed against this tree's first
     (:func:`baseline_train_steps`, ``calls`` steps per repeat); speed.json is written after
     every shape of that part (``"partial": true`` until the whole run is done)."""
-    json_path = pathlib.Path(out_dir) / f"{stem}.json"
-    png_path = json_path.with_suffix(".png")
-    out = pathlib.Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
     repeats = repeats or REPEATS[mode]
-    t_start = time.perf_counter()
-    tiny = mode == "tiny"
-    result: dict[str, Any] = {
+    header: dict[str, Any] = {
         "script": "benchmarks/speed.py",
         "mode": mode,
         "repeats": repeats,
         "env": ENV_ID,
-        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        "command": command,
-        "code": code_version(),
-        "machine": machine_info(),
         "memory_method": "XLA compiled.memory_analysis(): argument + output + temp - alias bytes",
         "flops_method": (
             "XLA compiled.cost_analysis()['flops'] plus (length - 1) x the XLA cost of every "
@@ -724,10 +284,10 @@ def run(
         "plan": PLANS[mode],
         "sizes": {s: SIZES[s] for s, _ in PLANS[mode]},
     }
-    if baseline is not None:
-        calls = calls or BASELINE_CALLS[mode]
-        with installed_revision(baseline) as inst:
-            result["baseline"] = {k: v for k, v in inst.items() if k != "site"}
+    with harness.SideBySide("speed", out_dir, header, baseline, plot, command, stem) as versions:
+        result = versions.result
+        if versions.installed is not None:
+            calls = calls or BASELINE_CALLS[mode]
             result["baseline"]["method"] = (
                 "train_step_worker: R2I(env, preset, **overrides) of each version in its own "
                 f"process, its jitted train step on one random batch; {repeats} repeats of "
@@ -737,15 +297,21 @@ def run(
 
             def save(recs: list[dict[str, Any]]) -> None:
                 result["baseline"]["records"] = recs
-                result["partial"] = True
-                result["wall_s"] = time.perf_counter() - t_start
-                write_json(json_path, result)
+                versions.save()
 
-            recs = baseline_train_steps(mode, inst, repeats, calls, save)
+            recs = baseline_train_steps(mode, versions.installed, repeats, calls, save)
             result["baseline"]["records"] = recs
+        measure(result, mode, repeats)
+    return result
+
+
+def measure(result: dict[str, Any], mode: str, repeats: int) -> None:
+    """This tree's part of a run: the matmul peak, every (setting, shape, variant) compiled
+    and timed interleaved, ``predict`` and the latent sampler; into ``result``."""
+    tiny = mode == "tiny"
     peak_n = 256 if tiny else 2048
-    peaks = [matmul_peak(peak_n, 5)]
-    loop_check = xla_counts_loop_body_once()
+    peaks = [harness.matmul_peak(peak_n, 5)]
+    loop_check = harness.xla_counts_loop_body_once()
     result["xla_loop_check"] = loop_check
     body_once = loop_check["counts_body_once"]
     records, configs = [], []
@@ -782,7 +348,7 @@ def run(
                 configs.append({"name": v.name, "setting": setting, "shape": shape,
                                 "config": v.config.to_dict()})  # fmt: skip
             del variants
-    peaks.append(matmul_peak(peak_n, 5))
+    peaks.append(harness.matmul_peak(peak_n, 5))
     peak = max(p["flops_per_s"] for p in peaks)
     result["matmul_peak"] = {"runs": peaks, "flops_per_s": peak}
     for r in records:
@@ -799,12 +365,6 @@ def run(
     result["configs"] = configs
     result["ratios"] = ratios(records)
     result["process_maxrss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
-    result["wall_s"] = time.perf_counter() - t_start
-    result["load_average_end"] = load_average()
-    result["partial"] = False
-    write_json(json_path, result)
-    plot(result, png_path)
-    return result
 
 
 def ratios(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
@@ -832,7 +392,7 @@ def ratios(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
 
 
 def plot(result: dict[str, Any], path: pathlib.Path) -> None:
-    plt = pyplot()
+    plt = harness.pyplot()
     recs = result["records"]
     labels = sorted({(r["setting"], r["batch_size"], r["batch_length"]) for r in recs},
                     key=lambda k: (k[0], k[2]))  # fmt: skip
@@ -851,7 +411,7 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     ]  # fmt: skip
     if base:  # this tree's train step against --baseline's, timed in alternating workers
         ax, bx = axes[3], np.arange(len(base))
-        for i, label in enumerate(VERSIONS):
+        for i, label in enumerate(harness.VERSIONS):
             vals = [r[label].get("train_step_ms") or 0.0 for r in base]
             name = "current" if label == "current" else result["baseline"]["commit"][:7]
             ax.bar(bx + (i - 0.5) * 0.4, vals, 0.4, label=name)
@@ -872,7 +432,7 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     m = result["machine"]
     fig.suptitle(f"speed.py --{result['mode']}: {m['cpu_model']} ({m['cpu_count']} cores), "
                  f"jax {m['jax']} {m['backend']}", fontsize=10)  # fmt: skip
-    save_figure(fig, path)
+    harness.save_figure(fig, path)
 
 
 def verdict(full: dict[str, Any], cpu: dict[str, Any]) -> str:
@@ -1000,7 +560,7 @@ def baseline_markdown(baseline: dict[str, Any]) -> str:
              f"{rev} / current |", "|---|---|---|---|---|"]  # fmt: skip
     for r in baseline.get("records", []):
         cells = []
-        for label in VERSIONS:
+        for label in harness.VERSIONS:
             side = r[label]
             cells.append("unsupported" if "unsupported" in side else f"{side['train_step_ms']:.0f}")
         ratio = r["baseline_over_current"]
@@ -1011,34 +571,22 @@ def baseline_markdown(baseline: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
-def main(argv: list[str] | None = None) -> None:
-    if (sys.argv[1:] if argv is None else argv) == ["--worker"]:
-        worker_main()
-        return
+def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    mode = parser.add_mutually_exclusive_group()
-    mode.add_argument("--quick", action="store_true", help="reduced set, at most 5 minutes")
-    mode.add_argument("--gpu", action="store_true", help="the GPU recipe (paper-size settings)")
-    mode.add_argument("--cpu", action="store_true", help="the cpu preset at its three windows")
-    mode.add_argument("--anchor", action="store_true", help="width256 at 4 x 1024 alone")
-    mode.add_argument("--tiny", action="store_true", help="test-sized run")
-    parser.add_argument("--out", default=str(study_dir("speed")))
+    harness.add_mode_flags(parser, MODE_FLAGS, exclusive=True)
+    parser.add_argument("--out", default=str(harness.study_dir("speed")))
     parser.add_argument("--repeats", type=int, default=None)
-    parser.add_argument(
-        "--baseline",
-        default=None,
-        metavar="REV",
-        help="also time this git revision's train step, alternating",
-    )
+    parser.add_argument("--baseline", default=None, metavar="REV",
+                        help="also time this git revision's train step, alternating")  # fmt: skip
     parser.add_argument("--calls", type=int, default=None,
                         help="train steps per repeat of the --baseline part")  # fmt: skip
     parser.add_argument("--name", default="speed", help="file stem: <out>/<name>.json, .png")
     args = parser.parse_args(argv)
-    names = ("quick", "gpu", "cpu", "anchor", "tiny")
-    mode_name = next((n for n in names if getattr(args, n)), "full")
-    command = " ".join(["python", "benchmarks/speed.py", *(sys.argv[1:] if argv is None else argv)])
+    mode_name = harness.chosen_mode(args, MODE_FLAGS, "full")
+    command = harness.command_line("speed", argv)
     result = run(mode_name, args.out, args.repeats, args.baseline, args.calls, command, args.name)
-    print_report(result, markdown(result), args.out, args.name)
+    harness.print_report(result, markdown(result), args.out, args.name)
+    return result
 
 
 if __name__ == "__main__":

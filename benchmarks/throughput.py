@@ -3,18 +3,19 @@
 
 One command::
 
-    python benchmarks/throughput.py [--quick | --tiny] [--baseline REV] [--steps N]
+    python -m benchmarks.throughput [--quick | --tiny] [--baseline REV] [--steps N]
                                     [--repeats R] [--out DIR]
 
 For each task (``r2i/RepeatPrevious-Easy-v0`` and ``r2i/MemoryLength-100-v0``) one worker
 process per version (this tree's, and ``--baseline``'s, default ``a6c955b``, the old main,
-checked out and installed apart by ``speed.installed_revision``) builds that version's
+checked out and installed apart by ``harness.installed_revision``) builds that version's
 ``R2I(task, preset="cpu", seed=0)``, runs ``learn`` through the prefill and the first train steps
 (their compile included, not timed), then on every repeat times ``learn(N,
-reset_num_timesteps=False)``; the two versions take turns (ABBA order, ``speed.compare_versions``),
-so they never run at once and the ratio comes from one run. Each version uses its own preset as
-it stands (the current face fits the window to the task: 8 x 128 and 4 x 256; ``a6c955b`` used
-16 x 64 everywhere), both at 1024 replayed steps per train step and a train ratio of 256.
+reset_num_timesteps=False)``; the two versions take turns (ABBA order,
+``harness.SideBySide.compare``), so they never run at once and the ratio comes from one run.
+Each version uses its own preset as it stands (the current face fits the window to the task:
+8 x 128 and 4 x 256; ``a6c955b`` used 16 x 64 everywhere), both at 1024 replayed steps per
+train step and a train ratio of 256.
 
 Every timed ``learn`` also records the returns of the episodes it finished, so the speed can be
 read next to the returns per env step (the same env steps, the same seed). Writes
@@ -27,16 +28,15 @@ import argparse
 import os
 import pathlib
 import statistics
-import sys
 import time
 from collections.abc import Callable
 from typing import Any
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+# Cold compiles in both versions' workers (they inherit this environment).
+os.environ.setdefault("R2I_XLA_CACHE", "off")
 
-import common  # noqa: E402
-import speed  # noqa: E402
+from benchmarks import harness  # noqa: E402
 
 TASKS = ("r2i/RepeatPrevious-Easy-v0", "r2i/MemoryLength-100-v0")
 DEFAULT_BASELINE = "a6c955b"
@@ -51,7 +51,7 @@ MODES: dict[str, dict[str, Any]] = {
 
 
 def learn_worker(task: dict[str, Any]) -> tuple[dict[str, Any], Callable]:
-    """Worker factory (run by ``speed.py --worker`` under either version): this version's
+    """Worker factory (run by a ``harness.Worker`` of either version): this version's
     ``R2I(env, preset="cpu", seed, **overrides)``, ``learn`` through the prefill and
     ``warm_train_steps`` train steps; then ``serve({"steps": N})`` times ``learn(N)`` more."""
     from r2i_agent import R2I
@@ -142,18 +142,12 @@ def run(
     repeats: int | None = None,
     command: str | None = None,
 ) -> dict[str, Any]:
+    """Run plan ``mode`` ("full", "quick" or "tiny") against ``baseline``; write
+    throughput.json (after every reply) and .png; return the result."""
     plan = MODES[mode]
-    out = pathlib.Path(out)
-    out.mkdir(parents=True, exist_ok=True)
     steps, repeats = int(steps or plan["steps"]), int(repeats or plan["repeats"])
-    t0 = time.perf_counter()
-    result: dict[str, Any] = {
-        "benchmark": "throughput",
+    header: dict[str, Any] = {
         "mode": mode,
-        "command": command or common.command_line("throughput.py", None),
-        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
-        "code": common.code_version(),
-        "machine": common.machine_info(),
         "preset": "cpu",
         "steps_per_repeat": steps,
         "repeats": repeats,
@@ -165,40 +159,31 @@ def run(
             f"{repeats} x timed learn({steps}, reset_num_timesteps=False), the versions "
             "alternating (ABBA); env steps/s = median over repeats of env steps / wall s"
         ),
-        "partial": True,
         "tasks": [],
     }
-
-    def save() -> None:
-        result["wall_s"] = time.perf_counter() - t0
-        common.write_json(out / "throughput.json", result)
-
-    with speed.installed_revision(baseline) as inst:
-        result["baseline"] = {k: v for k, v in inst.items() if k != "site"}
+    command = command or harness.command_line("throughput", None)
+    with harness.SideBySide("throughput", out, header, baseline, plot, command) as run:
+        result = run.result
         for env_id in plan["tasks"]:
-            task = {"factory": "throughput:learn_worker", "env_id": env_id, "seed": 0,
+            task = {"factory": "benchmarks.throughput:learn_worker", "env_id": env_id, "seed": 0,
                     "overrides": plan["overrides"],
                     "warm_train_steps": plan["warm_train_steps"]}  # fmt: skip
-            live: dict[str, Any] = {"env_id": env_id, "replies": {v: [] for v in speed.VERSIONS}}
+            live: dict[str, Any] = {"env_id": env_id, "replies": {v: [] for v in harness.VERSIONS}}
             result["in_progress"] = live
 
             def on_reply(label: str, _r: int, reply: dict[str, Any], live=live) -> None:
                 live["replies"][label].append(reply)
-                save()
+                run.save()
 
-            sides = speed.compare_versions(task, inst, repeats, {"steps": steps}, on_reply)
+            sides = run.compare(task, repeats, {"steps": steps}, on_reply)
             rec: dict[str, Any] = {"env_id": env_id}
-            rec.update({v: summarise(sides[v]) for v in speed.VERSIONS})
+            rec.update({v: summarise(sides[v]) for v in harness.VERSIONS})
             cur = rec["current"].get("env_steps_per_s")
             old = rec["baseline"].get("env_steps_per_s")
             rec["current_over_baseline"] = cur / old if cur and old else None
             result["tasks"].append(rec)
             result.pop("in_progress")
-            save()
-    result["partial"] = False
-    result["load_average_end"] = common.load_average()
-    save()
-    plot(result, out / "throughput.png")
+            run.save()
     return result
 
 
@@ -210,7 +195,7 @@ def markdown(result: dict[str, Any]) -> str:
         "|---|---|---|---|---|---|---|",
     ]
     for rec in result["tasks"]:
-        for label in speed.VERSIONS:
+        for label in harness.VERSIONS:
             side, name = rec[label], "current" if label == "current" else rev
             if "unsupported" in side:
                 lines.append(f"| {rec['env_id']} | {name} | unsupported: {side['unsupported']} "
@@ -231,12 +216,12 @@ def markdown(result: dict[str, Any]) -> str:
 
 
 def plot(result: dict[str, Any], path: pathlib.Path) -> None:
-    plt = common.pyplot()
+    plt = harness.pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4))
     rev = result["baseline"]["commit"][:7]
     tasks = result["tasks"]
     for i, rec in enumerate(tasks):
-        for j, label in enumerate(speed.VERSIONS):
+        for j, label in enumerate(harness.VERSIONS):
             side = rec[label]
             if "unsupported" in side:
                 continue
@@ -254,7 +239,7 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     axes[0].legend(fontsize=8)
     machine = f"{result['machine']['cpu_model']} ({result['machine']['cpu_count']} cores, shared)"
     fig.suptitle(f"throughput.py --{result['mode']}: cpu preset, {machine}", fontsize=10)
-    common.save_figure(fig, path)
+    harness.save_figure(fig, path)
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -265,12 +250,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--baseline", default=DEFAULT_BASELINE, metavar="REV")
     parser.add_argument("--steps", type=int, default=None, help="env steps per timed repeat")
     parser.add_argument("--repeats", type=int, default=None)
-    parser.add_argument("--out", default=str(common.study_dir("throughput")))
+    parser.add_argument("--out", default=str(harness.study_dir("throughput")))
     args = parser.parse_args(argv)
     name = "tiny" if args.tiny else "quick" if args.quick else "full"
-    command = common.command_line("throughput.py", argv)
+    command = harness.command_line("throughput", argv)
     result = run(name, args.out, args.baseline, args.steps, args.repeats, command)
-    common.print_report(result, markdown(result), args.out, "throughput")
+    harness.print_report(result, markdown(result), args.out, "throughput")
     return result
 
 

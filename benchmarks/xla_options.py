@@ -3,7 +3,7 @@
 
 One command::
 
-    python benchmarks/xla_options.py [--quick | --tiny] [--repeats K] [--out DIR]
+    python -m benchmarks.xla_options [--quick | --tiny] [--repeats K] [--out DIR]
 
 For each task, ``R2I(task, preset="cpu")`` (its episode-sized window) gives one train state and
 one replay-shaped batch. The jitted train step is compiled once per option set with
@@ -30,17 +30,15 @@ import json
 import os
 import pathlib
 import statistics
-import sys
 import time
 from typing import Any
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-import common  # noqa: E402
 import jax  # noqa: E402
 import numpy as np  # noqa: E402
 
+from benchmarks import harness  # noqa: E402
 from r2i_agent import R2I  # noqa: E402
 
 OPTIONS: dict[str, dict[str, Any]] = {
@@ -124,7 +122,7 @@ def scope_of(op_name: str) -> str:
 def breakdown(fn: Any, args: tuple, calls: int = 3) -> dict[str, float]:
     """Seconds per call of the default compiled copy, by :func:`scope_of` (profiler trace)."""
     compiled = jax.jit(fn).lower(*args).compile()
-    return common.op_times(compiled, args, calls, scope_of)
+    return harness.op_times(compiled, args, calls, scope_of)
 
 
 def run(mode: str, out: str | os.PathLike[str], repeats: int | None = None) -> dict[str, Any]:
@@ -134,8 +132,8 @@ def run(mode: str, out: str | os.PathLike[str], repeats: int | None = None) -> d
     t0 = time.perf_counter()
     result: dict[str, Any] = {
         "benchmark": "xla_options", "mode": mode, "command": f"xla_options.run({mode!r})",
-        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "machine": common.machine_info(),
-        "code": common.code_version(), "jax": jax.__version__, "records": [],
+        "started": time.strftime("%Y-%m-%dT%H:%M:%S%z"), "machine": harness.machine_info(),
+        "code": harness.code_version(), "jax": jax.__version__, "records": [],
     }  # fmt: skip
     for env_id in plan["tasks"]:
         fn, args, shape = setup(env_id, plan["overrides"])
@@ -168,7 +166,7 @@ def markdown(result: dict[str, Any]) -> str:
 
 
 def plot(result: dict[str, Any], path: pathlib.Path) -> None:
-    plt = common.pyplot()
+    plt = harness.pyplot()
     recs = result["records"]
     fig, axes = plt.subplots(len(recs), 2, figsize=(11, 3.2 * len(recs)), squeeze=False)
     for row, rec in zip(axes, recs):
@@ -183,7 +181,7 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     m = result["machine"]
     fig.suptitle(f"xla_options.py ({result['mode']}): {m['cpu_model']} ({m['cpu_count']} "
                  "cores, shared)", fontsize=9)  # fmt: skip
-    common.save_figure(fig, path)
+    harness.save_figure(fig, path)
 
 
 def main(argv: list[str] | None = None) -> dict[str, Any]:
@@ -191,13 +189,13 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser.add_argument("--quick", action="store_true", help="RepeatPrevious-Easy only")
     parser.add_argument("--tiny", action="store_true", help="test-sized run")
     parser.add_argument("--repeats", type=int, default=None)
-    parser.add_argument("--out", default=str(common.study_dir("xla_options")))
+    parser.add_argument("--out", default=str(harness.study_dir("xla_options")))
     args = parser.parse_args(argv)
     mode = "tiny" if args.tiny else "quick" if args.quick else "full"
     result = run(mode, args.out, args.repeats)
-    result["command"] = common.command_line("xla_options.py", argv)
+    result["command"] = harness.command_line("xla_options", argv)
     (pathlib.Path(args.out) / "xla_options.json").write_text(json.dumps(result, indent=1) + "\n")
-    common.print_report(result, markdown(result), args.out, "xla_options")
+    harness.print_report(result, markdown(result), args.out, "xla_options")
     return result
 
 

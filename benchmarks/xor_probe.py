@@ -12,7 +12,7 @@ zeros (DreamerV3's reward head) or lecun-normal (flax's default). ``aux`` adds a
 reconstructs every input from (noise, h[, x]), as the world model's decoder shares its trunk.
 It reports the last-step sign accuracy on 1024 held-out sequences against updates.
 
-    python benchmarks/xor_probe.py [--quick] [--out benchmarks/results/xor_probe]
+    python -m benchmarks.xor_probe [--quick] [--out benchmarks/results/xor_probe]
 
 writes ``xor_probe.json`` and ``xor_probe.png``.
 """
@@ -20,7 +20,6 @@ writes ``xor_probe.json`` and ``xor_probe.png``.
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from pathlib import Path
 from typing import Any, NamedTuple
@@ -31,11 +30,9 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from benchmarks import harness
 from r2i_agent import distributions as dists
 from r2i_agent.ssm import SSMStack, complex_to_features
-
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-import common  # noqa: E402
 
 NOISE_LATENTS, NOISE_CLASSES = 16, 16
 BINS = 255
@@ -164,19 +161,19 @@ def plan(quick: bool) -> tuple[list[Setting], int]:
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--quick", action="store_true", help="5 settings, 3000 updates each")
-    parser.add_argument("--out", default=str(common.study_dir("xor_probe")))
+    parser.add_argument("--out", default=str(harness.study_dir("xor_probe")))
     args = parser.parse_args(argv)
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     grid, steps = plan(args.quick)
     results = [run_probe(setting, steps, 250) for setting in grid]
     report = {
-        "command": "python benchmarks/xor_probe.py" + (" --quick" if args.quick else ""),
-        "machine": common.machine_info(),
+        "command": harness.command_line("xor_probe", argv),
+        "machine": harness.machine_info(),
         "results": results,
     }
-    common.write_json(out / "xor_probe.json", report)
-    plt = common.pyplot()
+    harness.write_json(out / "xor_probe.json", report)
+    plt = harness.pyplot()
     fig, ax = plt.subplots(figsize=(7, 4))
     for r in results:
         xs = [c["step"] for c in r["curve"]]
@@ -186,7 +183,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     ax.set(xlabel="updates", ylabel="last-step sign accuracy", ylim=(0.3, 1.02))
     ax.set_title("S3M supervised XOR-memory probe (L = 10)")
     ax.legend(fontsize=7)
-    common.save_figure(fig, out / "xor_probe.png", dpi=120)
+    harness.save_figure(fig, out / "xor_probe.png", dpi=120)
     return report
 
 

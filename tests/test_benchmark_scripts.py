@@ -1,4 +1,5 @@
-"""benchmarks/memory.py and benchmarks/popgym.py in their tiny modes: JSON schema, plot, table.
+"""The studies memory and popgym in their tiny modes (JSON schema, plot, table), and smaller
+checks of core_curve, compile_time, predict_latency and the harness's grid helpers.
 
 Each tiny run trains every agent of its script for a few hundred env steps (most of the time is
 R2I's compilation). No timing or learning checks.
@@ -6,6 +7,7 @@ R2I's compilation). No timing or learning checks.
 
 from __future__ import annotations
 
+import importlib
 import json
 import pathlib
 from types import ModuleType
@@ -16,12 +18,16 @@ import numpy as np
 import pytest
 
 import r2i_agent  # noqa: F401  (registers the envs)
-from tests._bench import ROOT, load_benchmark
+from benchmarks import harness
 
 pytest.importorskip("sb3_contrib")
 
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
-_load = load_benchmark
+
+def _load(name: str) -> ModuleType:
+    """The study ``benchmarks.<name>``."""
+    return importlib.import_module(f"benchmarks.{name}")
 
 
 RECORD_TYPES: dict[str, type | tuple[type, ...]] = {
@@ -115,7 +121,7 @@ def test_memory_merge_combines_runs_of_one_plan(
         (a, s) for a in ("r2i", "dreamerv3-gru", "recurrent-ppo") for s in (0, 1)
     ]  # by task, agent, seed
     assert saved["budget"]["seeds"] == [0, 1] and len(saved["merged_from"]) == 2
-    assert saved["merge_command"].startswith("python benchmarks/memory.py --merge ")
+    assert saved["merge_command"].startswith("python -m benchmarks.memory --merge ")
     assert "| r2i | MemoryLength-10 | " in memory.markdown(merged)
     bad = {"duplicate": ("a", "a"), "env_steps": ("a", "c"), "cannot read": ("a", "junk"),
            "not a benchmark result": ("foreign", "a")}  # fmt: skip
@@ -180,8 +186,7 @@ def test_memory_success_rules() -> None:
 
 
 def test_ppo_budget_must_be_whole_rollouts() -> None:
-    memory = _load("memory")
-    common = memory.common
+    common = harness
     assert common.checkpoints(4096, 2048) == [2048, 4096]
     assert common.checkpoints(5000, 2048) == [2048, 4096, 5000]
     ppo = common.AgentSpec("recurrent-ppo", "recurrent-ppo", {})
@@ -200,9 +205,9 @@ def test_tasks_and_agents_flags_restrict_the_grid(
     assert [a["name"] for a in result["agents"]] == ["recurrent-ppo"]
     assert result["budget"]["tasks"] == ["MemoryLength-10"]
     items = ["a", "b", "c"]
-    assert memory.common.select("task", items, ["c", "a"], str) == ["a", "c"]
-    assert memory.common.select("task", items, None, str) == items
-    assert memory.common.comma_list(" MemoryLength-10, MemoryLength-30,") == [
+    assert harness.select("task", items, ["c", "a"], str) == ["a", "c"]
+    assert harness.select("task", items, None, str) == items
+    assert harness.comma_list(" MemoryLength-10, MemoryLength-30,") == [
         "MemoryLength-10",
         "MemoryLength-30",
     ]
@@ -238,7 +243,7 @@ def test_core_curve_repeat_previous_rule_matches_the_env() -> None:
 
 
 def test_core_curve_json_png_and_probe_records(tmp_path: pathlib.Path) -> None:
-    """benchmarks/core_curve.py on a tiny budget: one evaluation per ``--every`` env steps, each
+    """The core_curve study on a tiny budget: one evaluation per ``--every`` env steps, each
     with the world-model/actor split of ``--probe``, and the JSON and PNG named by ``--key``
     with the overrides recorded inside."""
     core_curve = _load("core_curve")
@@ -256,7 +261,7 @@ def test_core_curve_json_png_and_probe_records(tmp_path: pathlib.Path) -> None:
     # At the first evaluation the replay holds only the prefill, which acts at random: 1 in 4.
     assert 0.15 < report["curve"][0]["taken_accuracy"] < 0.35
     saved = json.loads((tmp_path / "tiny.json").read_text())
-    assert saved["command"].startswith("python benchmarks/core_curve.py r2i/RepeatPrevious-Easy")
+    assert saved["command"].startswith("python -m benchmarks.core_curve r2i/RepeatPrevious-Easy")
     assert saved["overrides"] == json.loads(overrides)
     assert saved["curve"] == report["curve"]
     assert (tmp_path / "tiny.png").stat().st_size > 0
@@ -265,8 +270,8 @@ def test_core_curve_json_png_and_probe_records(tmp_path: pathlib.Path) -> None:
 
 def test_variant_keys_are_short_and_the_default_folders_are_the_studies() -> None:
     """A variant's file name is its ``--key`` or a short digest of its overrides, never the
-    overrides spelt out; every script writes to ``benchmarks/results/<its name>`` by default."""
-    common = _load("common")
+    overrides spelt out; every study writes to ``benchmarks/results/<its name>`` by default."""
+    common = harness
     overrides = {"actor_layers": 2, "policy_features": "full", "imag_horizon": 3}
     assert common.variant_key({}, None, "RepeatPrevious-Easy-v0") == "RepeatPrevious-Easy-v0"
     key = common.variant_key(overrides, None, "xor10")

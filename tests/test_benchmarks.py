@@ -1,19 +1,13 @@
-"""benchmarks/speed.py on its tiny setting: the JSON schema and the plot, no timing checks."""
+"""The speed study on its tiny setting: the JSON schema and the plot, no timing checks."""
 
-import importlib.util
+import importlib
 import json
-import pathlib
 
 import pytest
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-
 
 def _load_speed():
-    spec = importlib.util.spec_from_file_location("speed", ROOT / "benchmarks" / "speed.py")
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return importlib.import_module("benchmarks.speed")
 
 
 @pytest.fixture(scope="module")

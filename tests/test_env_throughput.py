@@ -1,9 +1,9 @@
-"""benchmarks/env_throughput.py on its tiny plan (n_envs=1, a handful of steps): the JSON schema
+"""The env_throughput study on its tiny plan (n_envs=1, a handful of steps): the JSON schema
 and the plot exist. No timing checks."""
 
+import importlib
 import importlib.util
 import json
-import pathlib
 
 import pytest
 
@@ -11,16 +11,9 @@ pytest.importorskip("dm_control")
 if importlib.util.find_spec("memory_maze") is None:
     pytest.skip("memory-maze is not installed", allow_module_level=True)
 
-ROOT = pathlib.Path(__file__).resolve().parents[1]
-
 
 def _load():
-    spec = importlib.util.spec_from_file_location(
-        "env_throughput", ROOT / "benchmarks" / "env_throughput.py"
-    )
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
+    return importlib.import_module("benchmarks.env_throughput")
 
 
 def test_tiny_run_writes_json_and_png(tmp_path):

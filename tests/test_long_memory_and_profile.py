@@ -1,12 +1,13 @@
-"""benchmarks/long_memory.py and benchmarks/learn_profile.py: records, partial saves, tables.
+"""The studies long_memory and learn_profile: records, partial saves, tables.
 
 The long-memory run here trains RecurrentPPO only (seconds); R2I's path through
-``common.run_agent`` is the one ``memory.py``'s tiny run covers. The profile's pieces are
+``harness.run_agent`` is the one the memory study's tiny run covers. The profile's pieces are
 checked on their own; its whole tiny run is behind the ``slow`` marker (minutes of compiles).
 """
 
 from __future__ import annotations
 
+import importlib
 import json
 import pathlib
 from types import ModuleType
@@ -14,15 +15,15 @@ from typing import Any
 
 import pytest
 
-from tests._bench import load_benchmark
+from benchmarks import harness
+from benchmarks.harness import grid
 
 pytest.importorskip("sb3_contrib")
 
-# No benchmarks/ on sys.path at collection: its popgym.py would shadow the popgym package that
-# the env parity tests import. The scripts put their folder there themselves when loaded.
 
-
-_load = load_benchmark
+def _load(name: str) -> ModuleType:
+    """The study ``benchmarks.<name>``."""
+    return importlib.import_module(f"benchmarks.{name}")
 
 
 @pytest.fixture(scope="module")
@@ -33,15 +34,14 @@ def long_memory() -> ModuleType:
 def test_long_memory_records_and_saves_after_every_evaluation(
     long_memory: ModuleType, tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    common = long_memory.common
     saved: list[list[dict[str, Any]]] = []
-    write = common.write_json
+    write = grid.output.write_json
 
     def spy(path: pathlib.Path, result: dict[str, Any]) -> None:
         saved.append(json.loads(json.dumps(result["records"], default=str)))
         write(path, result)
 
-    monkeypatch.setattr(common, "write_json", spy)
+    monkeypatch.setattr(grid.output, "write_json", spy)
     result = long_memory.run("tiny", tmp_path, only_agents=["recurrent-ppo"])
     # Two evaluations (128 and 256 env steps): each saved the run in progress.
     in_progress = [s[-1] for s in saved if s and s[-1].get("partial") is not None]
@@ -175,7 +175,7 @@ def test_profile_tiny_run(tmp_path: pathlib.Path) -> None:
 def test_long_memory_merges_runs_of_other_budgets(
     long_memory: ModuleType, tmp_path: pathlib.Path
 ) -> None:
-    common = long_memory.common
+    common = harness
     parts = [_part("MemoryLength-200", "r2i", 16384), _part("RepeatPrevious-Medium", "r2i", 65536)]
     with pytest.raises(common.PlanError, match="env_steps"):
         common.merge_results("long_memory", parts, tmp_path, long_memory.plot)
@@ -206,7 +206,7 @@ def test_construction_table_groups_runs_by_preset_and_cache(tmp_path: pathlib.Pa
 
 def test_seeds_argument_takes_a_count_or_a_list(long_memory: ModuleType) -> None:
     """``--seeds 3`` is seeds 0-2; ``1,2`` names seeds; ``2,`` names seed 2 alone."""
-    common = long_memory.common
+    common = harness
     assert common.seed_arg("3") == 3
     assert common.seed_arg("1,2") == [1, 2]
     assert common.seed_arg("2,") == [2]
@@ -218,7 +218,7 @@ def test_run_agent_checkpoints_and_resumes_an_r2i_run(
     long_memory: ModuleType, tmp_path: pathlib.Path
 ) -> None:
     """A run stopped after its first evaluation continues from its saved model and replay."""
-    common = long_memory.common
+    common = harness
     tiny = dict(preset="cpu", batch_size=2, batch_length=8, learning_starts=32, train_ratio=16,
                 units=32, deter=32, state_size=16, n_layers=1, stoch=4, classes=4,
                 encoder_units=32, decoder_units=32, head_units=32, actor_units=32)  # fmt: skip

@@ -1,4 +1,5 @@
-"""benchmarks/memory_scores.py, memory_capacity.py and cap_diagnosis.py (issue 30).
+"""The memory scores (``harness.scores``) and the studies memory_capacity and agent_cost
+(issue 30).
 
 The scores on hand-made and synthetic cases with known answers; the capacity benchmark's data
 against the env's own rewards, and its tiny mode end to end (JSON schema, plot, verdict).
@@ -6,6 +7,7 @@ against the env's own rewards, and its tiny mode end to end (JSON schema, plot, 
 
 from __future__ import annotations
 
+import importlib
 import json
 import pathlib
 from types import ModuleType
@@ -13,17 +15,17 @@ from types import ModuleType
 import numpy as np
 import pytest
 
-from tests._bench import load_benchmark
+from benchmarks import harness
 
 
 @pytest.fixture(scope="module")
 def scores() -> ModuleType:
-    return load_benchmark("memory_scores")
+    return harness.scores
 
 
 @pytest.fixture(scope="module")
 def capacity() -> ModuleType:
-    return load_benchmark("memory_capacity")
+    return importlib.import_module("benchmarks.memory_capacity")
 
 
 def test_balanced_accuracy_by_hand(scores: ModuleType) -> None:
@@ -157,7 +159,7 @@ def test_capacity_verdict_names_the_cheapest_holder(capacity: ModuleType) -> Non
 def test_agent_cost_compares_the_sized_s3m_with_grus_on_its_batch() -> None:
     import gymnasium as gym
 
-    agent_cost = load_benchmark("agent_cost")
+    agent_cost = importlib.import_module("benchmarks.agent_cost")
     found = agent_cost.configs(gym.make("r2i/RepeatPrevious-Medium-v0"), [128, 512])
     assert list(found) == ["s3m-sized", "gru-128", "gru-512"]
     s3m = found["s3m-sized"]
@@ -182,7 +184,7 @@ def test_scores_by_lag_find_the_lags_a_model_holds(capacity: ModuleType) -> None
     h = rng.normal(size=(n, 6))
     h[lag == 1, :4] += 4 * np.eye(4)[answer[lag == 1]]  # the answer is in h only at lag 1
     half = n // 2
-    rows = capacity.by_lag(
+    rows = harness.scores.by_lag(
         (lag[:half], lag[half:]), predicted[half:], reward[half:],
         ({"h": h[:half]}, {"h": h[half:]}), (answer[:half], answer[half:]),
     )  # fmt: skip

@@ -2,7 +2,7 @@
 ``environment``, ``policies``, ``model_file``, ``learn_hooks``) and one training loop in
 ``Learner.learn`` trains exactly as the mixin-sliced face of the commit before it did.
 
-That commit is installed apart (``benchmarks/speed.py``'s baseline installer); a worker of each
+That commit is installed apart (the benchmark harness's baseline installer); a worker of each
 side trains the same tiny model with the same seed, synchronously and overlapped, saves it,
 loads it back and trains on; every leaf of the train state and the replay must be equal bit for
 bit, and so must the counters a resume restores.
@@ -11,7 +11,6 @@ bit, and so must the counters a resume restores.
 from __future__ import annotations
 
 import json
-import os
 import pathlib
 import subprocess
 import sys
@@ -21,7 +20,9 @@ from typing import Any
 import numpy as np
 import pytest
 
-from tests._bench import ROOT, load_benchmark
+from benchmarks import harness
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 # The last commit with ConstructionMixin, PersistenceMixin and LoopMixin (issue 31, item 1).
 OLD = "07fa9c2"
@@ -61,16 +62,15 @@ json.dump(report, open(os.path.join(out, "report.json"), "w"))
 
 @pytest.fixture(scope="module")
 def old_site() -> Iterator[dict[str, Any]]:
-    speed = load_benchmark("speed")
-    with speed.installed_revision(OLD) as inst:
+    with harness.installed_revision(OLD) as inst:
         yield inst
 
 
 def _run(site: str | None, out: pathlib.Path) -> dict[str, Any]:
-    env = {k: v for k, v in os.environ.items() if k != "PYTHONPATH"}
+    # The old commit's copy (``site``) or, without one, this tree's r2i_agent, as a worker of a
+    # study against another commit imports it.
+    env = harness.worker_env(site)
     env["JAX_PLATFORMS"] = "cpu"
-    if site is not None:
-        env["PYTHONPATH"] = site
     out.mkdir()
     done = subprocess.run(
         [sys.executable, "-c", WORKER, str(out)], cwd=out, env=env, capture_output=True,

@@ -212,7 +212,7 @@ def test_sigkill_at_a_random_moment_leaves_a_consistent_replay(tmp_path):
 def test_disk_replay_benchmark_quick(tmp_path):
     # in a fresh interpreter: the peak RSS it reports is its process's peak (VmHWM), which
     # inside pytest would count every earlier test's memory
-    cmd = [sys.executable, str(ROOT / "benchmarks" / "disk_replay.py"), "--quick",
+    cmd = [sys.executable, "-m", "benchmarks.disk_replay", "--quick",
            "--out", str(tmp_path), "--steps", "600", "--seconds", "0.2"]  # fmt: skip
     subprocess.run(cmd, check=True, timeout=600, cwd=ROOT)
     result = json.loads((tmp_path / "disk_replay.json").read_text())

@@ -5,10 +5,11 @@ overrides recorded inside the JSON); superseded runs only under a study's histor
 from __future__ import annotations
 
 import json
+from pathlib import Path
 
 import pytest
 
-from tests._bench import ROOT
+ROOT = Path(__file__).resolve().parents[1]
 
 RESULTS = ROOT / "benchmarks" / "results"
 STUDIES = sorted(
@@ -22,7 +23,7 @@ def test_results_hold_only_study_folders() -> None:
     loose = [p.name for p in RESULTS.iterdir() if not p.is_dir()]
     assert not loose, f"results belong in a study's folder: {loose}"
     for study in STUDIES:
-        assert (ROOT / "benchmarks" / f"{study.name}.py").is_file(), f"{study.name}: no script"
+        assert (ROOT / "benchmarks" / f"{study.name}.py").is_file(), f"{study.name}: no study"
 
 
 @pytest.mark.parametrize("study", STUDIES, ids=lambda p: p.name)

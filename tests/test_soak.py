@@ -1,20 +1,19 @@
-"""benchmarks/soak.py (issue 20, item 7): its growth measure, table and plot, and (slow) a whole
+"""The soak study (issue 20, item 7): its growth measure, table and plot, and (slow) a whole
 tiny run with its SIGKILL and resume."""
 
 from __future__ import annotations
 
+import importlib
 import json
 import pathlib
 from typing import Any
 
 import pytest
 
-from tests._bench import load_benchmark
-
 
 @pytest.fixture(scope="module")
 def soak() -> Any:
-    return load_benchmark("soak")
+    return importlib.import_module("benchmarks.soak")
 
 
 def _samples(phase: str, points: list[tuple[int, float]]) -> list[dict]:
@@ -56,7 +55,7 @@ def test_tiny_soak_kills_resumes_and_leaves_no_temp_files(soak: Any, tmp_path: p
 
 
 def test_xla_options_names_the_train_step_parts() -> None:
-    xla = load_benchmark("xla_options")
+    xla = importlib.import_module("benchmarks.xla_options")
     cases = {
         "jit(_train_step)/world_model/jvp(WorldModel.encode)/vector_encoder/Dense_0/dot_general":
             "world model: encoder",

@@ -1,4 +1,4 @@
-"""speed.py --baseline and throughput.py: another commit installed apart and timed in turns.
+"""speed --baseline and throughput: another commit installed apart and timed in turns.
 
 The baseline here is HEAD itself (any commit would do; HEAD keeps the test independent of the
 history), installed into a temporary folder, so no timing or ratio is checked: only that each
@@ -9,6 +9,7 @@ that compile a train step in two worker processes each are ``slow`` (minutes on 
 
 from __future__ import annotations
 
+import importlib
 import json
 import pathlib
 import subprocess
@@ -17,21 +18,23 @@ from typing import Any
 
 import pytest
 
-from tests._bench import ROOT, load_benchmark
+from benchmarks import harness
+
+ROOT = pathlib.Path(__file__).resolve().parents[1]
 
 
 @pytest.fixture(scope="module")
 def speed() -> Any:
-    return load_benchmark("speed")
+    return importlib.import_module("benchmarks.speed")
 
 
 @pytest.fixture(scope="module")
-def head(speed: Any) -> Iterator[dict[str, Any]]:
-    with speed.installed_revision("HEAD") as inst:
+def head() -> Iterator[dict[str, Any]]:
+    with harness.installed_revision("HEAD") as inst:
         yield inst
 
 
-def test_installed_head_is_imported_from_its_site_folder(speed: Any, head: dict) -> None:
+def test_installed_head_is_imported_from_its_site_folder(head: dict) -> None:
     commit = subprocess.run(["git", "rev-parse", "HEAD"], cwd=ROOT, capture_output=True,
                             text=True, check=True).stdout.strip()  # fmt: skip
     assert head["commit"] == commit
@@ -40,8 +43,8 @@ def test_installed_head_is_imported_from_its_site_folder(speed: Any, head: dict)
     # The envs and wrappers subpackages are installed inside the copy too.
     assert (site / "r2i_agent" / "envs" / "__init__.py").is_file()
     assert (site / "r2i_agent" / "wrappers" / "__init__.py").is_file()
-    # Without the site folder a worker imports this checkout (the editable install).
-    here = pathlib.Path(speed.module_file(None, site.parent)).resolve()
+    # Without the site folder a worker imports this checkout.
+    here = pathlib.Path(harness.module_file(None, site.parent)).resolve()
     assert here == (ROOT / "r2i_agent" / "__init__.py").resolve()
 
 
@@ -62,17 +65,18 @@ def test_train_step_against_the_baseline(speed: Any, head: dict) -> None:
     assert f"| tiny | 2 x 4 | {rec['current']['train_step_ms']:.0f} |" in table
 
 
-def test_a_task_a_version_cannot_build_is_unsupported(speed: Any, head: dict) -> None:
-    task = {"factory": "speed:train_step_worker", "env_id": speed.ENV_ID, "preset": "cpu",
-            "overrides": {"no_such_field": 1}, "batch_size": 2, "batch_length": 4}  # fmt: skip
-    sides = speed.compare_versions(task, head, repeats=1, request={"calls": 1})
+def test_a_task_a_version_cannot_build_is_unsupported(head: dict) -> None:
+    task = {"factory": "benchmarks.harness.settings:train_step_worker", "env_id": harness.ENV_ID,
+            "preset": "cpu", "overrides": {"no_such_field": 1}, "batch_size": 2,
+            "batch_length": 4}  # fmt: skip
+    sides = harness.compare_versions(task, head, repeats=1, request={"calls": 1})
     for label in ("current", "baseline"):
         assert "no_such_field" in sides[label]["unsupported"]
 
 
 @pytest.mark.slow
 def test_throughput_tiny(tmp_path: pathlib.Path) -> None:
-    throughput = load_benchmark("throughput")
+    throughput = importlib.import_module("benchmarks.throughput")
     result = throughput.run("tiny", tmp_path, baseline="HEAD")
     saved = json.loads((tmp_path / "throughput.json").read_text())
     assert (tmp_path / "throughput.png").stat().st_size > 0

@@ -10,11 +10,16 @@ environments table of ``docs/environments.md`` from the registry
 (``examples/make_env_table.py``), and the index of the studies (benchmarks/README.md and
 docs/benchmarks.md) from the study folders' READMEs. The tests call :func:`stale_blocks`, so
 a block that no longer matches its source fails them.
+
+The studies' own markdown comes from their modules (``benchmarks.<study>``, imported by name: the
+repository's root must be importable, as it is under pytest and with ``python -m``; run as a
+script, :func:`main` puts it first on the path).
 """
 
 from __future__ import annotations
 
 import argparse
+import importlib
 import importlib.util
 import json
 import re
@@ -167,7 +172,8 @@ def sized_runs() -> str:
     for path in sorted((RESULTS / "long_memory").glob("sized_*.json")):
         data = json.loads(path.read_text(encoding="utf-8"))
         commits = ", ".join(sorted({(r.get("commit") or "?")[:7] for r in data["records"]}))
-        lines += [f"`{path.name}`: `{data['command']}` at {commits}, on "
+        command = _harness().module_command(data["command"])  # as it runs today
+        lines += [f"`{path.name}`: `{command}` at {commits}, on "
                   f"{data['machine']['cpu_model']} (one core, `taskset`).", "",
                   long_memory.markdown(data), ""]  # fmt: skip
     return "\n".join(lines)
@@ -351,16 +357,17 @@ def _study_title(study: str) -> str:
 
 
 def studies_table(for_docs: bool = False) -> str:
-    """The index of the studies: benchmarks/README.md's (with the scripts) or the docs'."""
+    """The index of the studies: benchmarks/README.md's (with their modules) or the docs'."""
     if for_docs:
         lines = ["| study | what it measures |", "|---|---|"]
         for s in studies():
             lines.append(f"| [{s}](benchmarks/{s}/README.md) | {_study_title(s)} |")
     else:
-        lines = ["| script | results | what it measures |", "|---|---|---|"]
+        lines = ["| study (`python -m benchmarks.<study>`) | results | what it measures |",
+                 "|---|---|---|"]  # fmt: skip
         for s in studies():
             link = f"[`results/{s}/`](results/{s}/README.md)"
-            lines.append(f"| [`{s}.py`]({s}.py) | {link} | {_study_title(s)} |")
+            lines.append(f"| [`{s}`]({s}.py) | {link} | {_study_title(s)} |")
     return "\n".join(lines)
 
 
@@ -374,8 +381,12 @@ def presets_table() -> str:
 
 
 def _benchmark(name: str) -> Any:
-    """``benchmarks/<name>.py`` as a module (it puts benchmarks/ on ``sys.path`` itself)."""
-    return _module(ROOT / "benchmarks" / f"{name}.py")
+    """The study ``benchmarks.<name>``, imported."""
+    return importlib.import_module(f"benchmarks.{name}")
+
+
+def _harness() -> Any:
+    return importlib.import_module("benchmarks.harness")
 
 
 def capacity_verdict() -> str:
@@ -469,9 +480,8 @@ def presets_cost_table() -> str:
 
 def memory_sizes_table() -> str:
     """What the cpu preset's memory rule picks for every bundled family (docs/presets.md)."""
-    capacity = _benchmark("memory_capacity")
     records = _load("memory_capacity/memory_capacity.json")["records"]
-    return capacity.sizes_table(records)
+    return _module(ROOT / "tools" / "preset_table.py").memory_sizes_table(records)
 
 
 def blocks_table() -> str:
@@ -534,6 +544,8 @@ def write_blocks() -> list[str]:
 
 
 def main(argv: list[str] | None = None) -> int:
+    if str(ROOT) not in sys.path:  # ``python tools/generated.py``: import the studies by name
+        sys.path.insert(0, str(ROOT))
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--check", action="store_true", help="only report stale blocks")
     args = parser.parse_args(argv)

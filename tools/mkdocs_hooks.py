@@ -12,17 +12,15 @@
 from __future__ import annotations
 
 import re
-import sys
 from pathlib import Path
 from typing import Any
 
+# MkDocs loads this file with its own folder first on the path, so its neighbour imports by name.
+import generated
 from mkdocs.structure.files import File, Files
 
 ROOT = Path(__file__).resolve().parents[1]
 RESULTS = ROOT / "benchmarks" / "results"
-sys.path.insert(0, str(Path(__file__).resolve().parent))
-
-import generated  # noqa: E402
 
 INCLUDE = re.compile(r"^<!-- readme:([\w-]+) -->$", re.M)  # on a line of its own
 RESULT_LINK = re.compile(r"\]\(benchmarks/results/([\w-]+)/README\.md\)")

@@ -2,7 +2,8 @@
 
 Every value is read from :data:`r2i_agent.config.PRESETS`; :data:`SOURCES` says where each
 comes from (a paper table or an official config), and the ``cpu`` column marks this project's
-own, measured departures. ``tools/generated.py`` writes :func:`presets_table` into README.md.
+own, measured departures. ``tools/generated.py`` writes :func:`presets_table` into README.md,
+and :func:`memory_sizes_table` (what the cpu preset's memory rule picks) into docs/presets.md.
 """
 
 from __future__ import annotations
@@ -10,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 
-from r2i_agent.config import PRESETS, R2IConfig
+from r2i_agent.config import MEMORY_SIZES, PRESETS, R2IConfig, get_preset
 
 # Source keys (the legend under the table).
 LEGEND = {
@@ -135,3 +136,53 @@ def presets_table() -> str:
     legend = "; ".join(f"<sup>{key}</sup> {text}" for key, text in LEGEND.items())
     lines += ["", f"Sources: {legend}."]
     return "\n".join(lines)
+
+
+def memory_sizes_table(records: list[dict]) -> str:
+    """Markdown: what the cpu preset's memory rule (``R2IConfig.fit_memory_steps``) picks for
+    every bundled env that declares its memory demand, and what that world model costs (the
+    mean seconds per update of ``records``, the memory_capacity study's, with the same sizes,
+    one core). ``tools/generated.py`` writes it into docs/presets.md."""
+    import gymnasium as gym
+    import numpy as np
+
+    import r2i_agent  # noqa: F401  (registers the envs)
+    from r2i_agent import bundled_ids
+
+    cpu = get_preset("cpu")
+    rows = ["| envs | past observations held at once (`memory_steps`) | S3M: layers x P x H | "
+            "world-model s per update (this study) | train_ratio | world-model s per env step |",
+            "|---|---|---|---|---|---|"]  # fmt: skip
+    groups: dict[tuple, list[tuple[str, int]]] = {}
+    others = []
+    for env_id in bundled_ids():
+        env = gym.make(env_id)
+        steps = getattr(env.unwrapped, "memory_steps", None)
+        env.close()
+        name = env_id.removeprefix("r2i/").removesuffix("-v0")
+        if steps is None:
+            others.append(name)
+            continue
+        fitted, _ = cpu.fit_memory_steps(steps)
+        wm = fitted.world_model
+        sizes = (wm.ssm.n_layers, wm.ssm.state_size, wm.units)
+        times = [r["s_per_update"] for r in records if r["model"] == "s3m"
+                 and (r["sizes"]["layers"], r["sizes"]["P"], r["sizes"]["units"]) == sizes
+                 and r["sizes"].get("dt_max") == wm.ssm.dt_max]  # fmt: skip
+        cost = f"{np.mean(times):.3f}" if times else "not measured"
+        ratio = fitted.train_ratio / (fitted.batch_size * fitted.batch_length)
+        per_step = f"{fitted.train_ratio:g} | {np.mean(times) * ratio:.3f}" if times else "- | -"
+        family = name.rstrip("0123456789").rstrip("-").removesuffix("-Easy")
+        family = family.removesuffix("-Medium").removesuffix("-Hard")
+        groups.setdefault((family, sizes, cost, per_step), []).append((name, steps))
+    for (_, sizes, cost, per_step), members in groups.items():
+        names = members[0][0] if len(members) == 1 else f"{members[0][0]} ... {members[-1][0]}"
+        low, high = min(s for _, s in members), max(s for _, s in members)
+        demand = f"{low}" if low == high else f"{low}-{high}"
+        if high > MEMORY_SIZES[-1][0]:
+            demand += f" (past the measured {MEMORY_SIZES[-1][0]}: the largest sizes)"
+        rows.append(f"| {names} ({len(members)}) | {demand} | {' x '.join(map(str, sizes))} | "
+                    f"{cost} | {per_step} |")  # fmt: skip
+    rows += ["", f"The other {len(others)} bundled ids ({', '.join(others[:3])}, ...) declare "
+             "no demand and keep the cpu preset's 2 x 64 x 128."]  # fmt: skip
+    return "\n".join(rows)

@@ -1,7 +1,7 @@
 """Scores for a world model's memory: balanced reward accuracy and linear probes of o_{t-k}.
 
-Shared by ``cap_diagnosis.py`` (a trained agent) and ``memory_capacity.py`` (the world model
-alone). Pure numpy over arrays the caller computed; no JAX here.
+Shared by the studies ``cap_diagnosis`` (a trained agent) and ``memory_capacity`` (the world
+model alone). Pure numpy over arrays the caller computed; no JAX here.
 
 * :func:`balanced_accuracy`: the mean of the sign accuracy on right answers (r > 0) and on
   wrong ones (r < 0), so a constant guess scores 0.5 whatever the mix of the two.
@@ -10,11 +10,13 @@ alone). Pure numpy over arrays the caller computed; no JAX here.
 * :func:`ridge_probe`: a linear read-out (ridge regression onto one-hot targets, argmax) fitted
   on train states and scored on held-out ones. Chance is ``1 / n_classes`` on balanced classes.
 * :func:`state_parts`: the parts of a state a probe reads: z, h and each SSM layer's x.
+* :func:`by_lag`: the reward accuracy and the probe of h per bin of the answer's lag.
 """
 
 from __future__ import annotations
 
 from collections.abc import Mapping
+from typing import Any
 
 import numpy as np
 
@@ -101,3 +103,39 @@ def probe_parts(
     joined = [np.concatenate([d[name] for name in train], -1) for d in (train, test)]
     scores["all"] = ridge_probe(joined[0], train_y, joined[1], test_y, n_classes)
     return scores
+
+
+# Lag bins for the scores by lag: [1, 2), [2, 4), ..., [64, 128), [128, 256).
+LAG_EDGES = [1, 2, 4, 8, 16, 32, 64, 128, 256]
+
+
+def by_lag(
+    lags: tuple[np.ndarray, np.ndarray],
+    predicted: np.ndarray,
+    reward: np.ndarray,
+    parts: tuple[dict[str, np.ndarray], dict[str, np.ndarray]],
+    targets: tuple[np.ndarray, np.ndarray],
+) -> list[dict[str, Any]]:
+    """Balanced reward accuracy and the probe of the answer from h, per lag bin (a probe per
+    bin, fitted on the train rows of that bin): where a task's lag varies (Autoencode: 2j + 1 at
+    playback step j), this says which lags the world model holds. ``lags``, ``parts`` and
+    ``targets`` are (train, held-out) pairs; ``predicted`` and ``reward`` are held-out."""
+    rows = []
+    for low, high in zip(LAG_EDGES[:-1], LAG_EDGES[1:]):
+        train_in = (lags[0] >= low) & (lags[0] < high)
+        test_in = (lags[1] >= low) & (lags[1] < high)
+        if test_in.sum() < 8 or train_in.sum() < 8:
+            continue
+        probe = ridge_probe(
+            parts[0]["h"][train_in], targets[0][train_in], parts[1]["h"][test_in],
+            targets[1][test_in], 4,
+        )  # fmt: skip
+        rows.append({
+            "lags": [low, high - 1],
+            "scored_steps": int(test_in.sum()),
+            "reward_accuracy": balanced_accuracy(
+                predicted[test_in], reward[test_in], np.ones(int(test_in.sum()), bool)
+            ),
+            "probe_h": probe,
+        })  # fmt: skip
+    return rows
