@@ -22,11 +22,11 @@ held-out data: 8 freshly seeded envs x ``--heldout-steps``; batches of 4 x 256 s
 Scores after each count in ``--updates``:
 
 * ``reward_accuracy``: balanced accuracy of the predicted reward's sign on held-out rewarded
-  steps whose answer was shown inside the window (``memory_scores.balanced_accuracy``; 0.5
+  steps whose answer was shown inside the window (``harness.scores.balanced_accuracy``; 0.5
   is chance);
 * ``probe_next_accuracy``: held-out linear-probe accuracy of the answer the *next* action
   a_t must name (o_{t-k+1} on RepeatPrevious) from each part of the posterior state s_t (z, h,
-  and x per SSM layer), fitted on train windows (``memory_scores.ridge_probe``; 0.25 is
+  and x per SSM layer), fitted on train windows (``harness.scores.ridge_probe``; 0.25 is
   chance). This is what the actor needs from s_t, and s_t holds nothing of a_t;
 * ``probe_accuracy`` (records before this field existed have only it): the same for the answer
   paid at step t, which a_{t-1} names half the time under this behaviour policy. A part that
@@ -37,9 +37,9 @@ Scores after each count in ``--updates``:
 * ``s_per_update`` (one core: run it under ``taskset -c N``) and ``flops_per_update`` (XLA's
   cost analysis of the compiled update).
 
-    python benchmarks/memory_capacity.py [--tiny] [--configs C1,C2] [--tasks T1,T2]
+    python -m benchmarks.memory_capacity [--tiny] [--configs C1,C2] [--tasks T1,T2]
         [--updates 1000,3000] [--seeds 0,1,2] [--train-steps N] [--out DIR] [--key NAME]
-    python benchmarks/memory_capacity.py --merge A.json B.json ... --out DIR
+    python -m benchmarks.memory_capacity --merge A.json B.json ... --out DIR
 
 writes ``<out>/<key>.json`` after every score (default key ``memory_capacity``), and with
 ``--merge`` the joined records, ``memory_capacity.png`` and the README verdict block.
@@ -51,27 +51,19 @@ import argparse
 import json
 import os
 import pathlib
-import sys
 import time
 from typing import Any
 
 os.environ.setdefault("JAX_PLATFORMS", "cpu")
-sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-import common  # noqa: E402
 import gymnasium as gym  # noqa: E402
 import jax  # noqa: E402
 import jax.numpy as jnp  # noqa: E402
-import memory_scores  # noqa: E402
 import numpy as np  # noqa: E402
 
-from r2i_agent import world_model as wm_lib  # noqa: E402
-from r2i_agent.agent import Agent, guarded_update  # noqa: E402
-from r2i_agent.config import MEMORY_SIZES, R2IConfig, get_preset  # noqa: E402
-from r2i_agent.replay import SequenceReplay  # noqa: E402
-from r2i_agent.world_model import WorldModel, features, observe_batch  # noqa: E402
-
-N_ENVS = 8
+from benchmarks import harness  # noqa: E402
+from r2i_agent.agent import Agent  # noqa: E402
+from r2i_agent.config import R2IConfig, get_preset  # noqa: E402
 
 # Named world models: overrides of the cpu preset. ``sizes`` in the records are read back
 # from the resolved config, so a name is only a label.
@@ -90,158 +82,8 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "gru-1024": {"sequence_model": "gru", "units": 1024, "deter": 1024},
 }
 TASKS = ["repeat4", "repeat8", "repeat16", "repeat32", "repeat64", "autoencode"]
+task_k = harness.memory_tasks.task_k  # things held at once
 TARGET = 0.95  # balanced reward accuracy that counts as holding k (the issue's threshold)
-
-
-# ---------------------------------------------------------------- data
-
-
-def make_env(task: str) -> gym.Env:
-    """The bundled env behind a task name (``repeat<K>`` or ``autoencode``)."""
-    if task == "autoencode":
-        return gym.make("r2i/Autoencode-Easy-v0").unwrapped
-    k = int(task.removeprefix("repeat"))
-    num_decks = max(1, -(-3 * k // 52))
-    return gym.make("r2i/RepeatPrevious-Easy-v0", k=k, num_decks=num_decks).unwrapped
-
-
-def task_k(task: str) -> int:
-    """Things held at once: k for RepeatPrevious, the deck's 52 for Autoencode-Easy."""
-    return 52 if task == "autoencode" else int(task.removeprefix("repeat"))
-
-
-def oracle(env: gym.Env) -> tuple[int, int]:
-    """(the suit the next action must name, the obs index that showed it), or (-1, -1) where
-    the next action is not paid. Read from the env's deck, as its own ``_advance`` does."""
-    deck = env.deck
-    dealt = deck.dealt
-    if hasattr(env, "k"):  # RepeatPrevious
-        if len(dealt) < env.k:
-            return -1, -1
-        source = len(dealt) - env.k
-    else:  # Autoencode: playing back once the whole deck is dealt
-        if len(deck) > 0 or env._to_recall == 0:
-            return -1, -1
-        source = env._to_recall - 1
-    return int(deck.suits[dealt[source]]), source
-
-
-def collect(task: str, steps_per_env: int, seed: int) -> SequenceReplay:
-    """``N_ENVS`` streams of the coin-flip oracle's transitions, recorded as the agent's
-    replay records them (step t: o_t, r_t, a_t; an episode's last record holds its final
-    observation), plus ``answer`` (the suit a_t must name, -1 if unpaid) and ``answer_lag``
-    (steps from the obs that showed it to t)."""
-    rng = np.random.default_rng(seed)
-    replay = SequenceReplay((steps_per_env + 512) * N_ENVS, N_ENVS, seed=seed)
-    for i in range(N_ENVS):
-        env = make_env(task)
-        obs, _ = env.reset(seed=seed * 1000 + i)
-        reward, first, t = 0.0, True, 0
-        for _ in range(steps_per_env):
-            answer, source = oracle(env)
-            if answer < 0:
-                action = int(rng.integers(4))
-            elif rng.random() < 0.5:
-                action = answer
-            else:
-                action = int((answer + rng.integers(1, 4)) % 4)
-            replay.add_env(i, record(obs, action, reward, first, False, False, answer, t - source))
-            obs, reward, terminated, truncated, _ = env.step(action)
-            first, t = False, t + 1
-            if terminated or truncated:
-                replay.add_env(i, record(obs, 0, reward, False, True, terminated, -1, 0))
-                obs, _ = env.reset()
-                reward, first, t = 0.0, True, 0
-    return replay
-
-
-def record(obs, action, reward, first, last, terminal, answer, lag) -> dict[str, np.ndarray]:
-    return {
-        "obs": np.asarray(obs, np.int64),
-        "action": np.int64(action),
-        "reward": np.float32(reward),
-        "is_first": np.bool_(first),
-        "is_last": np.bool_(last),
-        "is_terminal": np.bool_(terminal),
-        "answer": np.int64(answer),
-        "answer_lag": np.int64(lag if answer >= 0 else -1),
-    }
-
-
-def paid_answer(batch: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray]:
-    """(the answer paid at step t, whether it counts): the reward r_t pays a_{t-1} against
-    ``answer[t-1]``; it counts where that answer was shown inside the window and episode."""
-    paid, valid, _ = paid_answer_lag(batch)
-    return paid, valid
-
-
-def paid_answer_lag(batch: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """:func:`paid_answer` and the lag from the obs that showed the answer paid at t to t
-    (``answer_lag[t-1] + 1``; -1 where nothing is paid)."""
-    answer, lag, first = batch["answer"], batch["answer_lag"], batch["is_first"]
-    paid = np.full(answer.shape, -1)
-    paid[:, 1:] = np.where(first[:, 1:], -1, answer[:, :-1])
-    shown = np.full(answer.shape, -1)
-    shown[:, 1:] = np.arange(answer.shape[1] - 1)[None] - lag[:, :-1]
-    episode = np.cumsum(first, 1)
-    idx = np.clip(shown, 0, None)
-    same = np.take_along_axis(episode, idx, 1) == episode
-    valid = (paid >= 0) & (shown >= 0) & same
-    paid_lag = np.full(answer.shape, -1)
-    paid_lag[:, 1:] = lag[:, :-1] + 1
-    return paid, valid, np.where(valid, paid_lag, -1)
-
-
-def next_answer(batch: dict[str, np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """(the answer a_t must name, whether it counts, its lag from the obs that showed it to
-    t): it counts where the answer is paid and was shown inside the window and episode. The
-    probe's target: s_t holds o_t and a_{t-1}, nothing of a_t."""
-    answer, lag, first = batch["answer"], batch["answer_lag"], batch["is_first"]
-    shown = np.arange(answer.shape[1])[None] - lag
-    episode = np.cumsum(first, 1)
-    same = np.take_along_axis(episode, np.clip(shown, 0, answer.shape[1] - 1), 1) == episode
-    valid = (answer >= 0) & (shown >= 0) & same
-    return answer, valid, np.where(valid, lag, -1)
-
-
-# Lag bins for the scores by lag: [1, 2), [2, 4), ..., [64, 128), [128, 256).
-LAG_EDGES = [1, 2, 4, 8, 16, 32, 64, 128, 256]
-
-
-def by_lag(
-    paid_lag: np.ndarray,
-    predicted: np.ndarray,
-    reward: np.ndarray,
-    lags: tuple[np.ndarray, np.ndarray],
-    parts: tuple[dict[str, np.ndarray], dict[str, np.ndarray]],
-    targets: tuple[np.ndarray, np.ndarray],
-) -> list[dict[str, Any]]:
-    """Per lag bin: the balanced reward accuracy of held-out steps whose paid answer has that
-    lag (``paid_lag``, ``predicted``, ``reward``), and the probe from h of the next answer at
-    that lag (a probe per bin, fitted on the train rows of that bin; ``lags``, ``parts`` and
-    ``targets`` are (train, held-out) pairs of :func:`next_answer` rows). Where a task's lag
-    varies (Autoencode: 2j + 1 at playback step j), this says which lags the model holds."""
-    rows = []
-    for low, high in zip(LAG_EDGES[:-1], LAG_EDGES[1:]):
-        paid_in = (paid_lag >= low) & (paid_lag < high)
-        train_in = (lags[0] >= low) & (lags[0] < high)
-        test_in = (lags[1] >= low) & (lags[1] < high)
-        if paid_in.sum() < 8 or test_in.sum() < 8 or train_in.sum() < 8:
-            continue
-        probe = memory_scores.ridge_probe(
-            parts[0]["h"][train_in], targets[0][train_in], parts[1]["h"][test_in],
-            targets[1][test_in], 4,
-        )  # fmt: skip
-        rows.append({
-            "lags": [low, high - 1],
-            "scored_steps": int(paid_in.sum()),
-            "reward_accuracy": memory_scores.balanced_accuracy(
-                predicted[paid_in], reward[paid_in], np.ones(int(paid_in.sum()), bool)
-            ),
-            "probe_h": probe,
-            "probe_steps": int(test_in.sum()),
-        })  # fmt: skip
-    return rows
 
 
 # ---------------------------------------------------------------- model
@@ -266,40 +108,6 @@ def build(
     return agent, state, sizes
 
 
-def make_update(agent: Agent):
-    """One jitted world-model update: Eq. 4's loss on a batch, the guarded Adam step."""
-    wm_cfg = agent.config.world_model
-
-    def update(params, opt, rms, batch, key):
-        rms = wm_lib.update_reward_rms(wm_cfg, rms, batch["reward"], rms == 0)
-        scale = wm_lib.reward_scale(wm_cfg, rms)
-
-        def loss(p):
-            value, (metrics, _) = wm_lib.world_model_loss(p, agent.wm, batch, key, scale)
-            return value, metrics
-
-        (value, metrics), grads = jax.value_and_grad(loss, has_aux=True)(params)
-        params, opt, _ = guarded_update(agent.wm_tx, grads, opt, params, value)
-        return params, opt, rms, metrics
-
-    return jax.jit(update)
-
-
-def make_readout(agent: Agent):
-    """Posterior states and predicted rewards of a batch (jitted)."""
-    wm_cfg = agent.config.world_model
-
-    def readout(params, rms, batch):
-        post, _ = observe_batch(agent.wm, params, batch, jax.random.key(0))
-        logits, _ = agent.wm.apply(
-            params, features(post, wm_cfg.head_features), method=WorldModel.heads
-        )
-        scale = wm_lib.reward_scale(wm_cfg, rms)
-        return post, wm_lib.reward_mean(wm_cfg, logits, scale)
-
-    return jax.jit(readout)
-
-
 def flops(compiled_fn, *args) -> float | None:
     """XLA's FLOP count of one call, from the compiled HLO's cost analysis."""
     cost = compiled_fn.lower(*args).compile().cost_analysis()
@@ -322,14 +130,14 @@ def score(readout, params, rms, probe_train: list[dict], heldout: list[dict]) ->
         rows: dict[str, list] = {k: [] for k in keys}
         for batch in batches:
             post, pred = jax.device_get(readout(params, rms, model_batch(batch)))
-            state = memory_scores.state_parts(post)
-            paid, valid, lag = paid_answer_lag(batch)
+            state = harness.scores.state_parts(post)
+            paid, valid, lag = harness.memory_tasks.paid_answer_lag(batch)
             rows["parts"].append({n: p[valid] for n, p in state.items()})
             rows["y"].append(paid[valid])
             rows["pred"].append(pred[valid])
             rows["reward"].append(batch["reward"][valid])
             rows["lag"].append(lag[valid])
-            upcoming, counts, ahead = next_answer(batch)
+            upcoming, counts, ahead = harness.memory_tasks.next_answer(batch)
             rows["next_parts"].append({n: p[counts] for n, p in state.items()})
             rows["next_y"].append(upcoming[counts])
             rows["next_lag"].append(ahead[counts])
@@ -343,20 +151,20 @@ def score(readout, params, rms, probe_train: list[dict], heldout: list[dict]) ->
     train, test = gathered
     reward = test["reward"]
     return {
-        "reward_accuracy": memory_scores.balanced_accuracy(
+        "reward_accuracy": harness.scores.balanced_accuracy(
             test["pred"], reward, np.ones_like(reward, bool)
         ),
         # The same on windows of the train data: far above the held-out score is memorising.
-        "train_reward_accuracy": memory_scores.balanced_accuracy(
+        "train_reward_accuracy": harness.scores.balanced_accuracy(
             train["pred"], train["reward"], np.ones_like(train["reward"], bool)
         ),
-        "probe_next_accuracy": memory_scores.probe_parts(
+        "probe_next_accuracy": harness.scores.probe_parts(
             train["next_parts"], train["next_y"], test["next_parts"], test["next_y"], 4
         ),
-        "probe_accuracy": memory_scores.probe_parts(
+        "probe_accuracy": harness.scores.probe_parts(
             train["parts"], train["y"], test["parts"], test["y"], 4
         ),
-        "by_lag": by_lag(
+        "by_lag": harness.scores.by_lag(
             test["lag"],
             test["pred"],
             reward,
@@ -377,15 +185,15 @@ def run(
     emit,
 ) -> None:
     """Train one world model on one task; ``emit(record)`` at every count in ``updates``."""
-    env = make_env(task)
+    env = harness.memory_tasks.make_env(task)
     window = plan["window"]
     agent, state, sizes = build(config_name, (plan["batch_size"], window), seed, env)
     cfg = agent.config
-    train = collect(task, plan["train_steps"], seed=1 + seed)
-    heldout = collect(task, plan["heldout_steps"], seed=10_000 + seed)
+    train = harness.memory_tasks.collect(task, plan["train_steps"], seed=1 + seed)
+    heldout = harness.memory_tasks.collect(task, plan["heldout_steps"], seed=10_000 + seed)
     probe_train = [train.sample(cfg.batch_size, window) for _ in range(plan["probe_batches"])]
     held = [heldout.sample(cfg.batch_size, window) for _ in range(plan["heldout_batches"])]
-    update, readout = make_update(agent), make_readout(agent)
+    update, readout = harness.wm.make_update(agent), harness.wm.make_readout(agent)
     params, opt = state.wm_params, state.wm_opt
     rms = jnp.zeros((), jnp.float32)
     first = model_batch(train.sample(cfg.batch_size, window))
@@ -416,7 +224,7 @@ def run(
             **scores,
             "s_per_update": train_s / max(1, target - 1),
             "flops_per_update": flop_count,
-            "train_env_steps": plan["train_steps"] * N_ENVS,
+            "train_env_steps": plan["train_steps"] * harness.memory_tasks.N_ENVS,
             "seed": seed,
             "curve": list(curve),
         })  # fmt: skip
@@ -600,64 +408,15 @@ def table_with_train(records: list[dict]) -> str:
     return "\n".join(rows)
 
 
-def sizes_table(records: list[dict]) -> str:
-    """Markdown: what the cpu preset's memory rule (``R2IConfig.fit_memory_steps``) picks for
-    every bundled env that declares its memory demand, and what that world model costs (the
-    mean seconds per update of this study's records with the same sizes, one core)."""
-    import r2i_agent  # noqa: F401  (registers the envs)
-    from r2i_agent import bundled_ids
-
-    cpu = get_preset("cpu")
-    rows = ["| envs | past observations held at once (`memory_steps`) | S3M: layers x P x H | "
-            "world-model s per update (this study) | train_ratio | world-model s per env step |",
-            "|---|---|---|---|---|---|"]  # fmt: skip
-    groups: dict[tuple, list[tuple[str, int]]] = {}
-    others = []
-    for env_id in bundled_ids():
-        env = gym.make(env_id)
-        steps = getattr(env.unwrapped, "memory_steps", None)
-        env.close()
-        name = env_id.removeprefix("r2i/").removesuffix("-v0")
-        if steps is None:
-            others.append(name)
-            continue
-        fitted, _ = cpu.fit_memory_steps(steps)
-        wm = fitted.world_model
-        sizes = (wm.ssm.n_layers, wm.ssm.state_size, wm.units)
-        times = [r["s_per_update"] for r in records if r["model"] == "s3m"
-                 and (r["sizes"]["layers"], r["sizes"]["P"], r["sizes"]["units"]) == sizes
-                 and r["sizes"].get("dt_max") == wm.ssm.dt_max]  # fmt: skip
-        cost = f"{np.mean(times):.3f}" if times else "not measured"
-        ratio = fitted.train_ratio / (fitted.batch_size * fitted.batch_length)
-        per_step = f"{fitted.train_ratio:g} | {np.mean(times) * ratio:.3f}" if times else "- | -"
-        family = name.rstrip("0123456789").rstrip("-").removesuffix("-Easy")
-        family = family.removesuffix("-Medium").removesuffix("-Hard")
-        groups.setdefault((family, sizes, cost, per_step), []).append((name, steps))
-    for (_, sizes, cost, per_step), members in groups.items():
-        names = members[0][0] if len(members) == 1 else f"{members[0][0]} ... {members[-1][0]}"
-        low, high = min(s for _, s in members), max(s for _, s in members)
-        demand = f"{low}" if low == high else f"{low}-{high}"
-        if high > MEMORY_SIZES[-1][0]:
-            demand += f" (past the measured {MEMORY_SIZES[-1][0]}: the largest sizes)"
-        rows.append(f"| {names} ({len(members)}) | {demand} | {' x '.join(map(str, sizes))} | "
-                    f"{cost} | {per_step} |")  # fmt: skip
-    rows += ["", f"The other {len(others)} bundled ids ({', '.join(others[:3])}, ...) declare "
-             "no demand and keep the cpu preset's 2 x 64 x 128."]  # fmt: skip
-    return "\n".join(rows)
-
-
 def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     """Left: balanced accuracy against k, a line per config (largest update count). Right: the
     frontier, accuracy at k = 32 and 64 against seconds per update, S3M and GRU."""
-    plt = common.pyplot()
+    plt = harness.pyplot()
     fig, (left, right) = plt.subplots(1, 2, figsize=(12, 4.5))
     rows = summary(final(result["records"]))
     for config in dict.fromkeys(c for c, _, _ in rows):
-        points = sorted(
-            (task_k(t), np.mean(r["reward_accuracy"]))
-            for (c, t, _), r in rows.items()
-            if c == config and t != "autoencode"
-        )
+        mine = [(t, r) for (c, t, _), r in rows.items() if c == config and t != "autoencode"]
+        points = sorted((task_k(t), np.mean(r["reward_accuracy"])) for t, r in mine)
         if points:
             left.plot(*zip(*points), "o-" if config.startswith("s3m") else "s--", label=config)
     left.set_xscale("log", base=2)
@@ -669,14 +428,10 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
             continue
         marker = "o" if row["model"] == "s3m" else "s"
         color = "C0" if task == "repeat32" else "C3"
-        right.scatter(
-            row["s_per_update"],
-            np.mean(row["reward_accuracy"]),
-            marker=marker,
-            color=color,
-            facecolors=color if row["model"] == "s3m" else "none",
-        )
-        right.annotate(config, (row["s_per_update"], np.mean(row["reward_accuracy"])), fontsize=6)
+        point = (row["s_per_update"], np.mean(row["reward_accuracy"]))
+        right.scatter(*point, marker=marker, color=color,
+                      facecolors=color if row["model"] == "s3m" else "none")  # fmt: skip
+        right.annotate(config, point, fontsize=6)
     right.scatter([], [], marker="o", color="k", label="S3M")
     right.scatter([], [], marker="s", facecolors="none", color="k", label="GRU")
     right.scatter([], [], color="C0", label="k = 32")
@@ -684,15 +439,11 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
     right.axhline(TARGET, color="grey", lw=0.8, ls=":")
     if any(t in ("repeat32", "repeat64") for _, t, _ in rows):
         right.set_xscale("log")
-    right.set(
-        xlabel="seconds per update (one core)",
-        ylabel="balanced reward accuracy",
-        ylim=(0.4, 1.02),
-        title="the frontier",
-    )
+    right.set(xlabel="seconds per update (one core)", ylabel="balanced reward accuracy",
+              ylim=(0.4, 1.02), title="the frontier")  # fmt: skip
     left.legend(fontsize=6)
     right.legend(fontsize=7)
-    common.save_figure(fig, path, dpi=110)
+    harness.save_figure(fig, path, dpi=110)
 
 
 def merge(paths: list[str], out: pathlib.Path, command: str) -> dict[str, Any]:
@@ -726,7 +477,7 @@ def merge(paths: list[str], out: pathlib.Path, command: str) -> dict[str, Any]:
 def write(result: dict[str, Any], out: pathlib.Path, key: str) -> None:
     out.mkdir(parents=True, exist_ok=True)
     result["verdict"] = verdict(result["records"])
-    common.write_json(out / f"{key}.json", result)
+    harness.write_json(out / f"{key}.json", result)
     if result["records"]:
         plot(result, out / f"{key}.png")
 
@@ -734,17 +485,17 @@ def write(result: dict[str, Any], out: pathlib.Path, key: str) -> None:
 def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     parser.add_argument("--tiny", action="store_true", help="2 configs, repeat4, 4 updates")
-    parser.add_argument("--configs", type=common.comma_list, default=None)
-    parser.add_argument("--tasks", type=common.comma_list, default=None)
-    parser.add_argument("--updates", type=common.comma_list, default=None)
-    parser.add_argument("--seeds", type=common.comma_list, default=None)
+    parser.add_argument("--configs", type=harness.comma_list, default=None)
+    parser.add_argument("--tasks", type=harness.comma_list, default=None)
+    parser.add_argument("--updates", type=harness.comma_list, default=None)
+    parser.add_argument("--seeds", type=harness.comma_list, default=None)
     parser.add_argument("--train-steps", type=int, default=None, help="train steps per env")
-    parser.add_argument("--out", default=str(common.study_dir("memory_capacity")))
+    parser.add_argument("--out", default=str(harness.study_dir("memory_capacity")))
     parser.add_argument("--key", default="memory_capacity")
     parser.add_argument("--merge", nargs="+", default=None, metavar="JSON")
     args = parser.parse_args(argv)
     out = pathlib.Path(args.out)
-    command = common.command_line("memory_capacity.py", argv)
+    command = harness.command_line("memory_capacity", argv)
     if args.merge:
         return merge(args.merge, out, command)
     plan = dict(MODES["tiny" if args.tiny else "full"])
@@ -764,8 +515,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     result: dict[str, Any] = {
         "benchmark": "memory_capacity",
         "command": command,
-        **common.code_version(),
-        "machine": common.machine_info(),
+        **harness.code_version(),
+        "machine": harness.machine_info(),
         "plan": plan,
         "records": [],
     }

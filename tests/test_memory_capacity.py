@@ -1,4 +1,5 @@
-"""benchmarks/memory_scores.py, memory_capacity.py and cap_diagnosis.py (issue 30).
+"""The memory scores (``harness.scores``) and the studies memory_capacity and agent_cost
+(issue 30).
 
 The scores on hand-made and synthetic cases with known answers; the capacity benchmark's data
 against the env's own rewards, and its tiny mode end to end (JSON schema, plot, verdict).
@@ -6,6 +7,7 @@ against the env's own rewards, and its tiny mode end to end (JSON schema, plot, 
 
 from __future__ import annotations
 
+import importlib
 import json
 import pathlib
 from types import ModuleType
@@ -13,17 +15,17 @@ from types import ModuleType
 import numpy as np
 import pytest
 
-from tests._bench import load_benchmark
+from benchmarks import harness
 
 
 @pytest.fixture(scope="module")
 def scores() -> ModuleType:
-    return load_benchmark("memory_scores")
+    return harness.scores
 
 
 @pytest.fixture(scope="module")
 def capacity() -> ModuleType:
-    return load_benchmark("memory_capacity")
+    return importlib.import_module("benchmarks.memory_capacity")
 
 
 def test_balanced_accuracy_by_hand(scores: ModuleType) -> None:
@@ -91,9 +93,9 @@ def test_state_parts_split_z_h_and_each_layer(scores: ModuleType) -> None:
 
 @pytest.mark.parametrize("task", ["repeat8", "autoencode"])
 def test_capacity_data_pays_the_oracle_answer(capacity: ModuleType, task: str) -> None:
-    replay = capacity.collect(task, 600, seed=3)
+    replay = harness.memory_tasks.collect(task, 600, seed=3)
     batch = replay.sample(4, 256)
-    paid, valid = capacity.paid_answer(batch)
+    paid, valid = harness.memory_tasks.paid_answer(batch)
     rewarded = valid & (batch["reward"] != 0)
     assert rewarded.sum() > 100
     previous = np.zeros_like(batch["action"])
@@ -157,7 +159,7 @@ def test_capacity_verdict_names_the_cheapest_holder(capacity: ModuleType) -> Non
 def test_agent_cost_compares_the_sized_s3m_with_grus_on_its_batch() -> None:
     import gymnasium as gym
 
-    agent_cost = load_benchmark("agent_cost")
+    agent_cost = importlib.import_module("benchmarks.agent_cost")
     found = agent_cost.configs(gym.make("r2i/RepeatPrevious-Medium-v0"), [128, 512])
     assert list(found) == ["s3m-sized", "gru-128", "gru-512"]
     s3m = found["s3m-sized"]
@@ -182,7 +184,7 @@ def test_scores_by_lag_find_the_lags_a_model_holds(capacity: ModuleType) -> None
     h = rng.normal(size=(n, 6))
     h[lag == 1, :4] += 4 * np.eye(4)[answer[lag == 1]]  # the answer is in h only at lag 1
     half = n // 2
-    rows = capacity.by_lag(
+    rows = harness.scores.by_lag(
         lag[half:], predicted[half:], reward[half:], (lag[:half], lag[half:]),
         ({"h": h[:half]}, {"h": h[half:]}), (answer[:half], answer[half:]),
     )  # fmt: skip
@@ -199,16 +201,16 @@ def test_the_next_answer_probe_does_not_read_the_last_action(capacity: ModuleTyp
     """Under the coin-flip oracle, a_{t-1} names the answer paid at t half the time, so a probe
     of that answer from one-hot(a_{t-1}) scores about 0.5 with no memory at all; the answer a_t
     must name is read from it at chance (0.25), and it is o_{t-k+1} on RepeatPrevious."""
-    scores = load_benchmark("memory_scores")
-    replay = capacity.collect("repeat8", 3000, seed=5)
+    scores = harness.scores
+    replay = harness.memory_tasks.collect("repeat8", 3000, seed=5)
     batches = [replay.sample(8, 128) for _ in range(8)]
     rows = {"paid": ([], []), "next": ([], [])}
     for batch in batches:
         previous = np.zeros_like(batch["action"])
         previous[:, 1:] = batch["action"][:, :-1]
         feature = np.eye(4)[previous]
-        paid, valid = capacity.paid_answer(batch)
-        upcoming, counts, lag = capacity.next_answer(batch)
+        paid, valid = harness.memory_tasks.paid_answer(batch)
+        upcoming, counts, lag = harness.memory_tasks.next_answer(batch)
         assert np.all(lag[counts] == 7)
         r, c = np.nonzero(counts)
         assert np.array_equal(batch["obs"][r, c - 7], upcoming[r, c])
