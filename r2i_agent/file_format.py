@@ -29,7 +29,8 @@ from __future__ import annotations
 
 import base64
 import collections
-from collections.abc import Mapping
+import math
+from collections.abc import Iterable, Mapping
 from typing import Any
 
 import jax
@@ -38,10 +39,12 @@ import torch as th
 from gymnasium import spaces
 
 __all__ = [
+    "ATTRIBUTE_TYPES",
     "JSON_ENTRY",
     "JSON_KEYS",
     "array_from_json",
     "array_to_json",
+    "check_attributes",
     "decode_entries",
     "encode_entries",
     "from_tensor",
@@ -142,8 +145,21 @@ def array_from_json(data: Any) -> Any:
     dtype = np.dtype(data["dtype"])
     if dtype.kind not in "biuf":
         raise ValueError(f"array of dtype {dtype} in a model file")
-    raw = base64.b64decode(data["base64"], validate=True)
-    return np.frombuffer(raw, dtype).reshape([int(x) for x in data["shape"]]).copy()
+    shape = [int(x) for x in data["shape"]]
+    if any(n < 0 for n in shape):
+        raise ValueError(f"array shape {shape} has a negative size")
+    text = data["base64"]
+    if not isinstance(text, str):
+        raise ValueError("its base64 is not a string")
+    # The declared size, checked against the text before anything is decoded.
+    size = math.prod(shape) * dtype.itemsize
+    if len(text) != 4 * -(-size // 3):
+        raise ValueError(
+            f"it declares an array {tuple(shape)} of {dtype} ({size:,} bytes) but its base64 "
+            f"holds {len(text) * 3 // 4:,} bytes"
+        )
+    raw = base64.b64decode(text, validate=True)
+    return np.frombuffer(raw, dtype).reshape(shape).copy()
 
 
 def _plain(value: Any) -> Any:
@@ -165,6 +181,61 @@ def encode_entries(attributes: Mapping[str, Any], policy_alias: str) -> dict[str
         "ep_info_buffer": [_plain(x) for x in attributes.get("ep_info_buffer") or ()],
         "ep_success_buffer": [_plain(x) for x in attributes.get("ep_success_buffer") or ()],
     }
+
+
+# Every attribute ``R2I.save`` writes in ``data`` besides :data:`JSON_ENTRY`, with the types
+# it may have (tests/test_hostile_files.py checks this against what a save writes).
+ATTRIBUTE_TYPES: dict[str, tuple[type, ...]] = {
+    "verbose": (int,),
+    "policy_kwargs": (dict,),
+    "num_timesteps": (int,),
+    "_total_timesteps": (int,),
+    "_num_timesteps_at_start": (int,),
+    "seed": (int, type(None)),
+    "action_noise": (type(None),),
+    "start_time": (int, float),
+    "learning_rate": (int, float),
+    "tensorboard_log": (str, type(None)),
+    "_episode_num": (int,),
+    "use_sde": (bool,),
+    "sde_sample_freq": (int,),
+    "_current_progress_remaining": (int, float),
+    "_stats_window_size": (int,),
+    "_n_updates": (int,),
+    "n_envs": (int,),
+    "_r2i_format": (int,),
+    "_config_data": (dict,),
+    "overlap": (bool, type(None)),
+}
+# Counters that cannot be negative, and sizes that must be at least 1.
+_AT_LEAST = {"num_timesteps": 0, "_total_timesteps": 0, "_num_timesteps_at_start": 0,
+             "_episode_num": 0, "_n_updates": 0, "n_envs": 1, "_stats_window_size": 1}  # fmt: skip
+
+
+def check_attributes(data: Mapping[str, Any], trusted: Iterable[str] = ()) -> list[str]:
+    """Check the attributes a file's ``data`` sets on the model (SB3 sets them all): each that
+    :data:`ATTRIBUTE_TYPES` names must have its type and range. Return the names it does not
+    know (beyond :data:`JSON_KEYS` and ``trusted``, the caller's ``custom_objects``): the
+    caller drops them, so a file cannot shadow a method or set what R2I never saved.
+
+    :raises ValueError: naming the attribute, its value and the type it must have.
+    """
+    unknown = []
+    for key, value in data.items():
+        if key in trusted or key in JSON_KEYS:
+            continue
+        kinds = ATTRIBUTE_TYPES.get(key)
+        if kinds is None:
+            unknown.append(key)
+            continue
+        if not isinstance(value, kinds) or (bool not in kinds and isinstance(value, bool)):
+            names = " or ".join("None" if k is type(None) else k.__name__ for k in kinds)
+            raise ValueError(f"its {key!r} is {value!r:.80}, not {names}")
+        if key in _AT_LEAST and value < _AT_LEAST[key]:
+            raise ValueError(f"its {key!r} is {value!r}, below {_AT_LEAST[key]}")
+        if isinstance(value, float) and not math.isfinite(value):
+            raise ValueError(f"its {key!r} is {value!r}, not a finite number")
+    return sorted(unknown)
 
 
 def decode_entries(data: dict[str, Any]) -> dict[str, Any]:

@@ -71,7 +71,7 @@ from r2i_agent.checks import check_finite_tree
 from r2i_agent.config import R2IConfig, field_names
 from r2i_agent.environment import wrap_env
 from r2i_agent.file_format import tree_from_state_dict, tree_names, tree_state_dict
-from r2i_agent.limits import oversized_member
+from r2i_agent.limits import oversized_member, oversized_tensor
 from r2i_agent.train import Learner
 
 if TYPE_CHECKING:
@@ -297,12 +297,15 @@ def read_zip(
             data = file_format.decode_entries(data)  # format 2: the plain-JSON attributes
             data.update(custom_objects or {})  # which still replace what the file holds
         _, params, variables = load_from_zip_file(path, load_data=False, **kwargs)
-        return data, params, variables, refused
     except Exception as error:  # torch/pickle errors from a damaged .pth, zip errors...
         raise ValueError(
             f"Cannot load R2I model from {path_name(path)}: a member could not be read "
             f"({type(error).__name__}: {error})."
         ) from None
+    inflated = oversized_tensor(params or {})  # before anything copies a tensor
+    if inflated is not None:
+        raise ValueError(f"Cannot load R2I model from {path_name(path)}: {inflated}.")
+    return data, params, variables, refused
 
 
 # --------------------------------------------------------------------------- the codec
@@ -372,6 +375,19 @@ def read(
         print_system_info=print_system_info, allow_pickle=allow_pickle,
     )  # fmt: skip
     check_finite_tree(params or {}, f"R2I model from {name}")
+    try:
+        unknown = file_format.check_attributes(data or {}, trusted=custom_objects or {})
+    except ValueError as error:
+        raise ValueError(f"Cannot load R2I model from {name}: {error}.") from None
+    if unknown:
+        warnings.warn(
+            f"R2I.load ignored data entries of {name} that R2I.save never writes: "
+            f"{unknown[:8]}{' ...' if len(unknown) > 8 else ''}.",
+            UserWarning,
+            stacklevel=3,
+        )
+        for key in unknown:
+            data.pop(key)  # type: ignore[union-attr]
     for key in ("observation_space", "action_space"):
         if key in refused:
             raise ValueError(
@@ -390,6 +406,8 @@ def read(
         )
     if data is None or "observation_space" not in data or "action_space" not in data:
         raise ValueError(f"Cannot load R2I model from {name}: its data lacks the spaces.")
+    if "_config_data" not in data:
+        raise ValueError(f"Cannot load R2I model from {name}: its data lacks the config.")
     for key in ("observation_space", "action_space"):
         data[key] = _convert_space(data[key])
     return Saved(name, data, params)
@@ -439,7 +457,11 @@ def restore(
             "(e.g. verbose, tensorboard_log, seed) or config fields (e.g. train_ratio)."
         )
     model.__dict__.update(attributes)
-    config = R2IConfig.from_dict(model._config_data)
+    try:
+        config = R2IConfig.from_dict(model._config_data)
+    except (KeyError, TypeError, ValueError) as error:
+        problem = f"lacks {error}" if isinstance(error, KeyError) else f"is invalid: {error}"
+        raise ValueError(f"Cannot load R2I model from {name}: its config {problem}") from None
     if config_updates:
         config = config.override(**config_updates)
         model._config_data = config.to_dict()

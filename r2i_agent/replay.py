@@ -2,17 +2,13 @@
 
 Every env has its own ring-buffer *stream* of step records. ``sample`` returns fixed-length
 windows of ``batch_length`` consecutive records of one stream, shaped ``(B, T, ...)``. A window
-may cross any number of episode boundaries: the stored ``is_first`` / ``is_last`` /
-``is_terminal`` flags travel with it and the world model's resettable scan handles them.
+may cross episode boundaries: its ``is_first`` / ``is_last`` / ``is_terminal`` flags go with it.
 
-This mirrors the official chunked, disk-backed replay (``embodied/replay/generic_lfs.py``), which
-also yields uniformly offset windows that ignore episode boundaries and are evicted FIFO. By
-default it keeps everything in preallocated NumPy arrays; with ``directory=PATH`` the streams
-live in chunked ``.npy`` files under ``PATH`` instead (:mod:`r2i_agent.replay_disk`: bounded
-process memory, crash-safe, resumable), and sampling gives exactly the same windows.
-Keeping ``B x T`` constant and marking boundaries with ``is_first`` (instead of padding whole
-episodes) is what users of recurrent SB3 agents ask of a sequence replay; ``state_dict`` /
-``save`` / ``load`` make the buffer resumable (``R2I.save_replay_buffer``).
+This mirrors the official replay (``embodied/replay/generic_lfs.py``): uniformly offset windows
+that ignore episode boundaries, evicted FIFO. By default it keeps everything in preallocated
+NumPy arrays; with ``directory=PATH`` the streams live in chunked ``.npy`` files under
+``PATH`` (:mod:`r2i_agent.replay_disk`: bounded memory, crash-safe, resumable), sampled alike.
+``state_dict`` / ``save`` / ``load`` make the buffer resumable (``R2I.save_replay_buffer``).
 
 Step record convention (DreamerV3's; :mod:`r2i_agent.episodes`): record ``t`` holds obs
 ``o_t``, the reward received on arrival at ``o_t``, the flags, and the action chosen at ``o_t``.
@@ -28,7 +24,7 @@ from typing import Any
 import numpy as np
 
 from r2i_agent.atomic import atomic_write
-from r2i_agent.limits import oversized_array
+from r2i_agent.limits import npz_headers
 from r2i_agent.replay_disk import DEFAULT_CHUNK_SIZE, DiskStore, read_meta_file
 
 __all__ = ["SequenceReplay"]
@@ -570,9 +566,7 @@ class SequenceReplay:
         if not os.path.exists(path):
             raise FileNotFoundError(f"replay file not found: {path!r}")
         try:
-            bounded = oversized_array(path)  # headers read alone: nothing allocated yet
-            if bounded is not None:
-                raise ValueError(bounded)
+            headers = npz_headers(path)  # read alone, bounded: nothing allocated yet
             with np.load(path, allow_pickle=False) as npz:
                 if not isinstance(npz, np.lib.npyio.NpzFile):
                     raise ValueError("not an .npz archive")
@@ -581,6 +575,12 @@ class SequenceReplay:
                 meta = json.loads(str(npz[_META_KEY][()]))
                 if not isinstance(meta, dict) or meta.get("format") != _FORMAT:
                     raise ValueError(f"format is {meta.get('format')!r}, expected {_FORMAT!r}")
+                streams = (meta["n_envs"], meta["capacity"] // max(1, meta["n_envs"]))
+                for i in range(len(meta["keys"])):  # declared shapes first, then the data
+                    shape = headers.get(f"data_{i:04d}.npy", ((),))[0]
+                    if tuple(shape[:2]) != streams:
+                        raise ValueError(f"data_{i:04d} declares shape {shape}, not "
+                                         f"(streams, steps) = {streams} first")  # fmt: skip
                 data = {key: npz[f"data_{i:04d}"] for i, key in enumerate(meta["keys"])}
                 state = {
                     **{k: meta[k] for k in ("format", "version", "capacity", "n_envs", "seed")},

@@ -158,3 +158,51 @@ def test_a_replay_whose_array_header_claims_huge_shapes_is_refused(tmp_path: pat
     with pytest.raises(ValueError, match=r"'data_0000\.npy' declares an array \(1000000000, "
                        r"10000\) of float32 \(40,000,000,000,000 bytes\)"):  # fmt: skip
         SequenceReplay.load(hostile)
+
+
+def test_every_attribute_a_save_writes_has_a_declared_type(saved: pathlib.Path) -> None:
+    """``file_format.ATTRIBUTE_TYPES`` covers what ``R2I.save`` writes, so a new attribute
+    cannot go unchecked (or be dropped at load) unnoticed."""
+    from r2i_agent import file_format
+
+    with zipfile.ZipFile(saved) as archive:
+        data = json.loads(archive.read("data"))
+    data.pop(file_format.JSON_ENTRY)
+    assert set(data) <= set(file_format.ATTRIBUTE_TYPES), set(data) - set(
+        file_format.ATTRIBUTE_TYPES
+    )
+    assert file_format.check_attributes(data) == []
+
+
+def test_attributes_of_the_wrong_type_are_refused_and_unknown_ones_dropped(
+    saved: pathlib.Path, tmp_path: pathlib.Path
+) -> None:
+    def edit_data(target: pathlib.Path, change: Callable[[dict], None]) -> pathlib.Path:
+        with zipfile.ZipFile(saved) as zin, zipfile.ZipFile(target, "w") as zout:
+            for item in zin.infolist():
+                body = zin.read(item.filename)
+                if item.filename == "data":
+                    data = json.loads(body)
+                    change(data)
+                    body = json.dumps(data).encode()
+                zout.writestr(item, body)
+        return target
+
+    bad = edit_data(tmp_path / "verbose.zip", lambda d: d.update(verbose="loud"))
+    with pytest.raises(ValueError, match=r"verbose.zip: its 'verbose' is 'loud', not int"):
+        R2I.load(bad)
+    negative = edit_data(tmp_path / "steps.zip", lambda d: d.update(num_timesteps=-5))
+    with pytest.raises(ValueError, match=r"its 'num_timesteps' is -5, below 0"):
+        R2I.load(negative)
+    config = edit_data(tmp_path / "config.zip", lambda d: d["_config_data"].update(batch_size="x"))
+    with pytest.raises(ValueError, match=r"config.zip: its config is invalid: batch_size"):
+        R2I.load(config)
+    shadow = edit_data(tmp_path / "shadow.zip", lambda d: d.update(predict=1, learner="x"))
+    with pytest.warns(UserWarning, match=r"R2I.save never writes: \['learner', 'predict'\]"):
+        model = R2I.load(shadow)
+    assert callable(model.predict) and not isinstance(model.learner, str)
+    claim = {"dtype": "int64", "shape": [10**6, 10**6], "base64": "AAAAAAAAAAA="}
+    huge = edit_data(tmp_path / "obs.zip", lambda d: d["_r2i_json"].update(_last_obs=claim))
+    with pytest.raises(ValueError, match=r"_last_obs entry is malformed \(it declares an array "
+                       r"\(1000000, 1000000\) of int64"):  # fmt: skip
+        R2I.load(huge)
