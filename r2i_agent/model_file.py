@@ -72,6 +72,8 @@ from r2i_agent.config import R2IConfig, field_names
 from r2i_agent.environment import wrap_env
 from r2i_agent.file_format import tree_from_state_dict, tree_names, tree_state_dict
 from r2i_agent.limits import oversized_member, oversized_tensor
+from r2i_agent.policies import POLICY_ALIASES
+from r2i_agent.spaces import action_spec, obs_spec
 from r2i_agent.train import Learner
 
 if TYPE_CHECKING:
@@ -410,6 +412,16 @@ def read(
         raise ValueError(f"Cannot load R2I model from {name}: its data lacks the config.")
     for key in ("observation_space", "action_space"):
         data[key] = _convert_space(data[key])
+    policy = data.get("policy_class", "auto")
+    if isinstance(policy, str) and policy not in (*POLICY_ALIASES, "auto"):
+        raise ValueError(
+            f"Cannot load R2I model from {name}: its policy_class {policy!r:.40} is none of "
+            f"{', '.join(POLICY_ALIASES)} or 'auto'."
+        )
+    try:  # the spaces R2I can act in, before anything is built for them
+        obs_spec(data["observation_space"]), action_spec(data["action_space"])
+    except (TypeError, ValueError) as error:
+        raise ValueError(f"Cannot load R2I model from {name}: its spaces: {error}") from None
     return Saved(name, data, params)
 
 

@@ -80,13 +80,13 @@ def attempt(
     finally:
         signal.alarm(0)
         signal.signal(signal.SIGALRM, previous)
+    if outcome == "ValueError" and file_name not in message:  # a refusal names its file
+        outcome = "ValueError not naming the file"
     rss_mb = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     OUTCOMES.append({"strategy": strategy, "target": target, "mutation": label,
                      "outcome": outcome, "message": message[:300],
                      "max_rss_mb": rss_mb})  # fmt: skip
     assert outcome in ("loaded", "ValueError"), f"{label}: {outcome}: {message}"
-    if outcome == "ValueError":  # a refusal names the file it refused
-        assert file_name in message, f"{label}: {message}"
 
 
 def _fuzz(strategies: dict[str, Any], target: str, blob_key: str, load_kind: str) -> Any:
