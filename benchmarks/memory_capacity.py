@@ -371,9 +371,10 @@ def verdict(records: list[dict]) -> str:
                 + f": {b['reward_accuracy']:.2f} (probe of h {b['probe_h']:.2f})"
                 for b in r["by_lag"]
             )  # fmt: skip
+            probe = ("the next answer at that lag, chance 0.25" if "probe_next_accuracy" in r
+                     else "the answer paid at that lag, chance 0.5")  # fmt: skip
             lines.append(f"By the answer's lag, balanced accuracy after {r['updates']} updates "
-                         f"(and the probe from h of the next answer at that lag, chance 0.25): "
-                         f"{bins}.")  # fmt: skip
+                         f"(and the probe from h of {probe}): {bins}.")  # fmt: skip
     seeds = sorted({len(v["reward_accuracy"]) for v in summary(records).values()})
     lines.append(f"Seeds per row: {', '.join(map(str, seeds))} (the table lists each).")
     return " ".join(lines) or "No k = 32 or k = 64 record yet."
