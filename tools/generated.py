@@ -201,7 +201,7 @@ def memory_summary() -> str:
         seeds = ", ".join(str(r["seed"]) for r in runs)
         returns = ", ".join(f"{r['final_return']:.2f}" for r in runs)
         steps = ", ".join(f"{r['env_steps']:,}" for r in runs)
-        first = ", ".join(f"{f:,}" if f else "never" for f in firsts)
+        first = ", ".join(f"at {f:,}" if f else "never" for f in firsts)
         minutes = ", ".join(f"{r['wall_s'] / 60:.0f}" for r in runs)
         if size["sequence_model"] == "s3m":
             who = (f"The full agent with that S3M ({size['n_layers']} x P {size['state_size']} x "
@@ -211,7 +211,7 @@ def memory_summary() -> str:
                    f"[agent_cost](benchmarks/results/agent_cost/README.md))")  # fmt: skip
         parts.append(
             f"{who} on {task}, seed{'s' if len(runs) > 1 else ''} {seeds}: return {returns} "
-            f"after {steps} env steps, first at 0.8 or above at {first}, in {minutes} min on "
+            f"after {steps} env steps, first at 0.8 or above: {first}; {minutes} min on "
             "one core each."
         )
     parts.append(
