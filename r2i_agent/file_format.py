@@ -207,6 +207,8 @@ ATTRIBUTE_TYPES: dict[str, tuple[type, ...]] = {
     "_config_data": (dict,),
     "overlap": (bool, type(None)),
 }
+# What every file R2I wrote holds (format 1 too) and a model cannot be built without.
+REQUIRED_ATTRIBUTES = ("n_envs", "_config_data")
 # Counters that cannot be negative, and sizes that must be at least 1.
 _AT_LEAST = {"num_timesteps": 0, "_total_timesteps": 0, "_num_timesteps_at_start": 0,
              "_episode_num": 0, "_n_updates": 0, "n_envs": 1, "_stats_window_size": 1}  # fmt: skip
@@ -220,6 +222,9 @@ def check_attributes(data: Mapping[str, Any], trusted: Iterable[str] = ()) -> li
 
     :raises ValueError: naming the attribute, its value and the type it must have.
     """
+    absent = [key for key in REQUIRED_ATTRIBUTES if key not in data]
+    if absent:
+        raise ValueError(f"its data lacks {absent}")
     unknown = []
     for key, value in data.items():
         if key in trusted or key in JSON_KEYS:

@@ -408,8 +408,6 @@ def read(
         )
     if data is None or "observation_space" not in data or "action_space" not in data:
         raise ValueError(f"Cannot load R2I model from {name}: its data lacks the spaces.")
-    if "_config_data" not in data:
-        raise ValueError(f"Cannot load R2I model from {name}: its data lacks the config.")
     for key in ("observation_space", "action_space"):
         data[key] = _convert_space(data[key])
     policy = data.get("policy_class", "auto")

@@ -206,3 +206,21 @@ def test_attributes_of_the_wrong_type_are_refused_and_unknown_ones_dropped(
     with pytest.raises(ValueError, match=r"_last_obs entry is malformed \(it declares an array "
                        r"\(1000000, 1000000\) of int64"):  # fmt: skip
         R2I.load(huge)
+
+
+def test_a_file_without_n_envs_is_refused_naming_it(
+    saved: pathlib.Path, tmp_path: pathlib.Path
+) -> None:
+    """Found by the 300-example fuzz run: a file without ``n_envs`` failed with an
+    AttributeError; every file R2I writes holds it (``file_format.REQUIRED_ATTRIBUTES``)."""
+    target = tmp_path / "no_n_envs.zip"
+    with zipfile.ZipFile(saved) as zin, zipfile.ZipFile(target, "w") as zout:
+        for item in zin.infolist():
+            body = zin.read(item.filename)
+            if item.filename == "data":
+                data = json.loads(body)
+                del data["n_envs"]
+                body = json.dumps(data).encode()
+            zout.writestr(item, body)
+    with pytest.raises(ValueError, match=r"no_n_envs.zip: its data lacks \['n_envs'\]"):
+        R2I.load(target)
