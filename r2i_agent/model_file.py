@@ -47,6 +47,7 @@ than :data:`SAVE_FORMAT`; weights holding NaN or inf are refused at load.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import json
 import os
@@ -514,6 +515,18 @@ def check_shapes(saved: Saved, config: R2IConfig) -> None:
     config implies (:func:`expected_shapes`), checked before any model is built: a config
     edited to claim sizes its tensors do not hold is refused without allocating them."""
     data, name = saved.data, saved.name
+    # Depths first: tracing builds each layer in Python, so 2**31 layers would hang even
+    # jax.eval_shape. Every layer has a tensor, so no depth exceeds the file's tensor count.
+    tensors = sum(len(group) for group in saved.params.values() if isinstance(group, Mapping))
+    parts = (config.world_model, config.world_model.ssm, config.actor_critic)
+    for part in parts:
+        for field in dataclasses.fields(part):
+            depth = getattr(part, field.name)
+            if field.name.endswith("layers") and isinstance(depth, int) and depth > tensors:
+                raise ValueError(
+                    f"Cannot load R2I model from {name}: its config's {field.name}={depth} "
+                    f"asks for more layers than its {tensors} tensors can hold."
+                )
     expected = expected_shapes(config, data["observation_space"], data["action_space"])
     for group, want in expected.items():
         have = saved.params.get(group, {})

@@ -224,3 +224,16 @@ def test_a_file_without_n_envs_is_refused_naming_it(
             zout.writestr(item, body)
     with pytest.raises(ValueError, match=r"no_n_envs.zip: its data lacks \['n_envs'\]"):
         R2I.load(target)
+
+
+def test_a_config_claiming_two_billion_layers_is_refused_at_once(
+    saved: pathlib.Path, tmp_path: pathlib.Path
+) -> None:
+    """Found by the 300-example fuzz run: n_layers = 2**31 made even ``jax.eval_shape`` trace
+    layer after layer (a hang, RSS growing); depths are bounded by the file's tensor count."""
+
+    def deep(config: dict) -> None:
+        config["world_model"]["ssm"]["n_layers"] = 2**31
+
+    with pytest.raises(ValueError, match=r"n_layers=2147483648 asks for more layers than its"):
+        R2I.load(_edited(saved, tmp_path / "deep.zip", deep))
