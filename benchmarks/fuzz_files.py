@@ -72,7 +72,17 @@ def markdown(result: dict[str, Any]) -> str:
     rows: dict[tuple[str, str], Counter] = {}
     for c in result["counts"]:
         rows.setdefault((c["target"], c["strategy"]), Counter())[c["outcome"]] += c["n"]
-    lines = ["| target | strategy | mutations | loaded | ValueError | other (failures) |",
+    total = sum(sum(n.values()) for n in rows.values())
+    loaded = sum(n["loaded"] for n in rows.values())
+    refused = sum(n["ValueError"] for n in rows.values())
+    failed = len(result["failures"])
+    verdict = (f"**Verdict.** Of {total} mutations, {loaded} loaded cleanly and {refused} were "
+               f"refused with a ValueError naming the file; "
+               + ("none ended in another exception or a hang." if not failed else
+                  f"{failed} ended otherwise (the JSON's failures).")
+               + f" Pytest exit code {result['pytest_returncode']}.")  # fmt: skip
+    lines = [verdict, "",
+             "| target | strategy | mutations | loaded | ValueError | other (failures) |",
              "|---|---|---|---|---|---|"]  # fmt: skip
     for (target, strategy), n in rows.items():
         other = sum(v for k, v in n.items() if k not in ("loaded", "ValueError"))

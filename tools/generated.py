@@ -423,6 +423,11 @@ def agent_cost_verdict() -> str:
     return _benchmark("agent_cost").verdict(_load("agent_cost/agent_cost.json"))
 
 
+def fuzz_table() -> str:
+    """The fuzz_files study's table, from its JSON (issue 33, item 3)."""
+    return _benchmark("fuzz_files").markdown(_load("fuzz_files/fuzz_files.json"))
+
+
 def speed_verdict() -> str:
     """The speed study's verdict, from its full run's and its cpu baseline run's JSON."""
     return _benchmark("speed").verdict(_load("speed/speed.json"), _load("speed/cpu-a6c955b.json"))
@@ -511,6 +516,7 @@ BLOCKS: list[tuple[str, str, Callable[[], str]]] = [
     ("docs/presets.md", "costs", presets_cost_table),
     ("benchmarks/results/speed/README.md", "verdict", speed_verdict),
     ("benchmarks/results/agent_cost/README.md", "verdict", agent_cost_verdict),
+    ("benchmarks/results/fuzz_files/README.md", "table", fuzz_table),
     ("docs/development.md", "blocks", blocks_table),
     ("benchmarks/results/long_memory/README.md", "sized", sized_runs),
 ]
