@@ -183,3 +183,23 @@ for kind, name in cases:
 grew = (resource.getrusage(resource.RUSAGE_SELF).ru_maxrss - before) / 1024
 print("GREW_MB", grew, len(OUTCOMES))
 """
+
+
+def test_the_fuzz_study_counts_and_plots_a_report(tmp_path: pathlib.Path) -> None:
+    """benchmarks/fuzz_files.py's table, verdict and plot from a made-up report."""
+    import importlib
+
+    study = importlib.import_module("benchmarks.fuzz_files")
+    result = {
+        "counts": [{"target": "R2I.load", "strategy": "tensors", "outcome": "loaded", "n": 2},
+                   {"target": "R2I.load", "strategy": "tensors", "outcome": "ValueError", "n": 5},
+                   {"target": "R2I.load", "strategy": "tensors", "outcome": "KeyError", "n": 1}],
+        "failures": [{"outcome": "KeyError"}], "mutations": 8, "peak_rss_mb": 700.0,
+        "pytest_returncode": 1, "wall_s": 60.0, "examples_per_strategy": 8,
+        "machine": {"cpu_model": "test CPU"},
+    }  # fmt: skip
+    text = study.markdown(result)
+    assert "Of 8 mutations, 2 loaded cleanly and 5 were refused" in text
+    assert "1 ended otherwise" in text and "| R2I.load | tensors | 8 | 2 | 5 | 1 |" in text
+    study.plot(result, tmp_path / "fuzz.png")
+    assert (tmp_path / "fuzz.png").stat().st_size > 0
