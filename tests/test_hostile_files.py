@@ -25,17 +25,22 @@ def saved(tmp_path_factory: pytest.TempPathFactory) -> pathlib.Path:
     return path
 
 
-def _edited(source: pathlib.Path, target: pathlib.Path, edit: Callable[[dict], None]) -> Any:
-    """A copy of ``source`` whose ``data`` member's config ``edit`` changed in place."""
+def _with_data(source: pathlib.Path, target: pathlib.Path, edit: Callable[[dict], None]) -> Any:
+    """A copy of ``source`` whose ``data`` member ``edit`` changed in place."""
     with zipfile.ZipFile(source) as zin, zipfile.ZipFile(target, "w") as zout:
         for item in zin.infolist():
             body = zin.read(item.filename)
             if item.filename == "data":
                 data = json.loads(body)
-                edit(data["_config_data"])
+                edit(data)
                 body = json.dumps(data).encode()
             zout.writestr(item, body)
     return target
+
+
+def _edited(source: pathlib.Path, target: pathlib.Path, edit: Callable[[dict], None]) -> Any:
+    """A copy of ``source`` whose ``data`` member's config ``edit`` changed in place."""
+    return _with_data(source, target, lambda data: edit(data["_config_data"]))
 
 
 def _never_built(*args: Any, **kwargs: Any) -> Any:
@@ -178,15 +183,7 @@ def test_attributes_of_the_wrong_type_are_refused_and_unknown_ones_dropped(
     saved: pathlib.Path, tmp_path: pathlib.Path
 ) -> None:
     def edit_data(target: pathlib.Path, change: Callable[[dict], None]) -> pathlib.Path:
-        with zipfile.ZipFile(saved) as zin, zipfile.ZipFile(target, "w") as zout:
-            for item in zin.infolist():
-                body = zin.read(item.filename)
-                if item.filename == "data":
-                    data = json.loads(body)
-                    change(data)
-                    body = json.dumps(data).encode()
-                zout.writestr(item, body)
-        return target
+        return _with_data(saved, target, change)
 
     bad = edit_data(tmp_path / "verbose.zip", lambda d: d.update(verbose="loud"))
     with pytest.raises(ValueError, match=r"verbose.zip: its 'verbose' is 'loud', not int"):
@@ -213,15 +210,7 @@ def test_a_file_without_n_envs_is_refused_naming_it(
 ) -> None:
     """Found by the 300-example fuzz run: a file without ``n_envs`` failed with an
     AttributeError; every file R2I writes holds it (``file_format.REQUIRED_ATTRIBUTES``)."""
-    target = tmp_path / "no_n_envs.zip"
-    with zipfile.ZipFile(saved) as zin, zipfile.ZipFile(target, "w") as zout:
-        for item in zin.infolist():
-            body = zin.read(item.filename)
-            if item.filename == "data":
-                data = json.loads(body)
-                del data["n_envs"]
-                body = json.dumps(data).encode()
-            zout.writestr(item, body)
+    target = _with_data(saved, tmp_path / "no_n_envs.zip", lambda data: data.pop("n_envs"))
     with pytest.raises(ValueError, match=r"no_n_envs.zip: its data lacks \['n_envs'\]"):
         R2I.load(target)
 
