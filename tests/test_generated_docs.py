@@ -64,3 +64,64 @@ def test_status_table_counts_the_committed_records() -> None:
         line for line in GENERATED.status_table().splitlines() if "| MemoryLength-100 |" in line
     )
     assert f"R2I {won}/{len(runs)}" in row
+
+
+def _figures() -> ModuleType:
+    spec = importlib.util.spec_from_file_location("figures", ROOT / "tools" / "figures.py")
+    assert spec is not None and spec.loader is not None
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
+FIGURES = _figures()
+
+
+@pytest.mark.parametrize("path", FIGURES.documents(), ids=lambda p: str(p.relative_to(ROOT)))
+def test_every_figure_is_read_from_its_json_and_none_is_typed_by_hand(path: Path) -> None:
+    """Issue 31, item 4: a number in the docs, the README or a results README's verdict is a
+    generated block or a figure, and each figure still says what its JSON says."""
+    assert not FIGURES.stale([path]), "rewrite: python tools/figures.py"
+    assert not FIGURES.unsourced(path), "make each a figure (tools/figures.py) or a block"
+
+
+def test_a_figure_is_rewritten_from_its_json() -> None:
+    record = FIGURES.load("construction/construction.json")
+    cold = FIGURES.pick(record.records, requested_preset="cpu", repeat=0, cache="cold")
+    expr = 'pick(d.records, requested_preset="cpu", repeat=0, cache="cold").construct_s'
+    text = f"built in <!-- fig construction/construction.json: {expr} :: .2f -->99<!-- /fig --> s"
+    assert FIGURES.refresh(text) == text.replace("-->99<", f"-->{cold['construct_s']:.2f}<")
+    with pytest.raises(LookupError, match="records match"):
+        FIGURES.pick(record.records, cache="cold")  # several match: not one figure
+
+
+def test_hand_typed_measurements_are_found_outside_code_links_and_figures(
+    tmp_path: Path,
+) -> None:
+    docs = ROOT / "docs"
+    page = docs / "_figures_probe.md"
+    page.write_text(
+        "A step takes 1.5 s, 3.2x the GRU's, 40 % of the time.\n"
+        "Shapes are not ratios: 4 x 256, 64x64 frames; `12 s` in code; [a link](r/1.5x.md);\n"
+        "a figure <!-- fig construction/construction.json: d.target_s :: .0f -->15<!-- /fig -->"
+        " s.\n",
+        encoding="utf-8",
+    )
+    try:
+        found = [hit.rsplit(": ", 1)[1] for hit in FIGURES.unsourced(page)]
+    finally:
+        page.unlink()
+    assert found == ["1.5 s", "3.2x", "40 %"]
+    study = FIGURES.RESULTS / "_probe"
+    study.mkdir()
+    try:
+        (study / "README.md").write_text(
+            "| table | 0.75 |\n\n**Verdict.** Balanced accuracy 0.97,\nthen 0.5 on Hard.\n\n"
+            "After the verdict 0.33 is free.\n",
+            encoding="utf-8",
+        )
+        found = [hit.rsplit(": ", 1)[1] for hit in FIGURES.unsourced(study / "README.md")]
+    finally:
+        (study / "README.md").unlink()
+        study.rmdir()
+    assert found == ["0.97", "0.5"]  # the verdict's decimals, over its two lines; not the rest

@@ -235,3 +235,30 @@ def test_run_agent_checkpoints_and_resumes_an_r2i_run(
     assert second["curve"][0] == first["curve"][0]
     assert second["env_steps"] == 128 and second["n_updates"] > updates
     assert second["wall_s"] > first["wall_s"]
+
+
+def test_quickstart_reports_the_readme_command_from_its_json(tmp_path: pathlib.Path) -> None:
+    """The quickstart study (issue 31, item 4): the README's first command line, what it cost
+    and what it learned, from a made-up report."""
+    quickstart = _load("quickstart")
+    argv = quickstart.train_argv(tmp_path / "ml10", 5000, tiny=False)
+    assert argv[3:7] == ["train", "MemoryLength-10", "--preset", "cpu"]
+    assert argv[-2:] == ["--steps", "5000"]
+    metrics = tmp_path / "metrics.csv"
+    metrics.write_text("time/total_timesteps,rollout/ep_rew_mean\n1000,\n2000,0.1\n3300,0.95\n")
+    points = quickstart.curve(metrics)
+    assert points == [{"env_steps": 2000.0, "mean_return": 0.1},
+                      {"env_steps": 3300.0, "mean_return": 0.95}]  # fmt: skip
+    report = {
+        "train_command": "r2i train MemoryLength-10 --preset cpu --steps 5000",
+        "machine": {"cpu_model": "AMD EPYC", "cpu_count": 2},
+        "load_average_start": [1.5, 1.0, 1.0], "wall_s": 600.0, "cpu_s": 433.2,
+        "env_steps": 5000, "eval_episodes": 20, "mean_return": 1.0, "curve": points,
+        "first_at_or_above_0.9": 3300.0,
+    }  # fmt: skip
+    text = quickstart.markdown(report)
+    assert "10.0 min of wall time, 433 s of CPU time, at a load average of 1.50" in text
+    assert "mean return 1.000 over 20 episodes after 5,000 env steps" in text
+    assert "first at or above 0.9 at 3,300 env steps" in text
+    quickstart.plot(report, tmp_path / "q.png")
+    assert (tmp_path / "q.png").stat().st_size > 0

@@ -9,7 +9,8 @@ works, on what hardware" table from the committed results in ``benchmarks/result
 environments table of ``docs/environments.md`` from the registry
 (``examples/make_env_table.py``), and the index of the studies (benchmarks/README.md and
 docs/benchmarks.md) from the study folders' READMEs. The tests call :func:`stale_blocks`, so
-a block that no longer matches its source fails them.
+a block that no longer matches its source fails them. A single number in running text is a
+figure instead (``tools/figures.py``), which this command rewrites and checks too.
 
 The studies' own markdown comes from their modules (``benchmarks.<study>``, imported by name: the
 repository's root must be importable, as it is under pytest and with ``python -m``; run as a
@@ -498,6 +499,18 @@ def blocks_table() -> str:
     return "\n".join(lines)
 
 
+def overlap_table() -> str:
+    """docs/scaling.md: learn()'s env steps per second with the acting/training overlap off and
+    on, by worker count, from the env_throughput JSON."""
+    runs = _load("env_throughput/env_throughput.json")["learn"]
+    rate = {(r["n_envs"], r["overlap"]): r["env_steps_per_s"] for r in runs}
+    lines = ["| n_envs (workers) | overlap off | overlap on |", "|---|---|---|"]
+    for n in sorted({n for n, _ in rate}):
+        off, on = rate[n, False], rate[n, True]
+        lines.append(f"| {n} | {off:.1f} env steps/s | {on:.1f} ({on / off:.2f}x) |")
+    return "\n".join(lines)
+
+
 def docs_studies_table() -> str:
     """The index of the studies, for the docs site (links to its Benchmarks pages)."""
     return studies_table(for_docs=True)
@@ -519,6 +532,7 @@ BLOCKS: list[tuple[str, str, Callable[[], str]]] = [
     ("benchmarks/results/fuzz_files/README.md", "table", fuzz_table),
     ("docs/development.md", "blocks", blocks_table),
     ("benchmarks/results/long_memory/README.md", "sized", sized_runs),
+    ("docs/scaling.md", "overlap", overlap_table),
 ]
 """(file relative to the repository root, block name, the function that writes its content)."""
 
@@ -555,14 +569,15 @@ def main(argv: list[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--check", action="store_true", help="only report stale blocks")
     args = parser.parse_args(argv)
+    figures = _module(ROOT / "tools" / "figures.py")  # the figures quoted in prose
     if args.check:
         stale = stale_blocks()
         for block in stale:
             print(f"stale: {block} (run python tools/generated.py)", file=sys.stderr)
-        return 1 if stale else 0
+        return max(1 if stale else 0, figures.main(["--check"]))
     for block in write_blocks():
         print(f"rewrote {block}")
-    return 0
+    return figures.main([])
 
 
 if __name__ == "__main__":
