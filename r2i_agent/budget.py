@@ -72,8 +72,8 @@ SUITES: tuple[Suite, ...] = (
         400_000_000,
         "paper §4.2 and the official mmaze config (400M env steps)",
     ),
-    Suite("Atari 100k", ("ALE/",), 400_000, "paper Appendix F (400K env steps)"),
-    Suite("DMC", ("dm_control/",), 1_000_000, "DreamerV3's DMC budget (1M env steps)"),
+    Suite("Atari 100k", ("ALE/", "r2i/atari-"), 400_000, "paper Appendix F (400K env steps)"),
+    Suite("DMC", ("dm_control/", "r2i/dmc-"), 1_000_000, "DreamerV3's DMC budget (1M env steps)"),
     # Every other bundled r2i/ id is a POPGym task.
     Suite("POPGym", ("r2i/",), 10_000_000, "paper Appendix E (10M env steps)"),
 )

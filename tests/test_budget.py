@@ -36,6 +36,9 @@ def test_default_budget_measured_then_suite_then_error() -> None:
     assert budget_mod.default_budget("r2i/MemoryMaze-9x9-v0", "medium-memory")[0] == 4 * 10**8
     assert budget_mod.default_budget("ALE/Pong-v5", "small")[0] == 400_000
     assert budget_mod.default_budget("dm_control/cartpole-swingup-v0", "small")[0] == 10**6
+    # The bundled Atari and DMC ids are r2i/ ids too, but not POPGym's 10M-step budget.
+    assert budget_mod.default_budget("r2i/atari-Pong-v0", "small")[0] == 400_000
+    assert budget_mod.default_budget("r2i/dmc-cartpole-swingup-pixels-v0", "small")[0] == 10**6
     for unknown in ("CartPole-v1", None):
         with pytest.raises(ValueError, match="no default budget.*total_timesteps"):
             budget_mod.default_budget(unknown, "cpu")

@@ -82,4 +82,4 @@ def test_the_core_contract_names_every_core_module() -> None:
     (layers,) = [c for c in contracts if c["type"] == "layers"]
     chain = ["train", "agent", "actor_critic", "world_model", "sequence", "ssm"]
     assert [layer.split(".")[-1] for layer in layers["layers"][-len(chain) :]] == chain
-    assert layers["layers"][0] == "r2i_agent.cli"
+    assert layers["layers"][0] == "r2i_agent.cli | r2i_agent.zoo"  # the two command lines
