@@ -37,9 +37,9 @@ def sample_r2i_params(
 
     The train ratio, the world model's learning rate, the S3M's sizes (the cpu preset's or
     those sized for long memory; the sizing rule is off so the choice stands), the replay
-    window's length at the cpu preset's 1024 replayed steps per batch (the window fitting is off
-    too), and the actor's entropy scale (paper Table 2: 3e-4). ``n_actions``, ``n_envs`` and ``additional_args`` are the
-    zoo's and unused.
+    window's length at the cpu preset's 1024 replayed steps per batch (the window fitting is
+    off too), and the actor's entropy scale (paper Table 2: 3e-4). ``n_actions``, ``n_envs``
+    and ``additional_args`` are the zoo's and unused.
     """
     del n_actions, n_envs, additional_args
     batch_length = trial.suggest_categorical("batch_length", [64, 128, 256, 512])

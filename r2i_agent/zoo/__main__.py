@@ -26,6 +26,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         rest = ["--algo", ALGO, *rest]
     if command == "train":
         from rl_zoo3.train import train as run
+
         if "--conf-file" not in rest and "-conf" not in rest:
             rest += ["--conf-file", str(HYPERPARAMS)]
     else:
