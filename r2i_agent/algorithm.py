@@ -36,7 +36,7 @@ from stable_baselines3.common.base_class import BaseAlgorithm
 from stable_baselines3.common.type_aliases import GymEnv, MaybeCallback
 from stable_baselines3.common.utils import set_random_seed as sb3_set_random_seed
 
-from r2i_agent import acting, budget, build, distributed, model_file
+from r2i_agent import acting, budget, build, distributed, model_file, video
 from r2i_agent.agent import TrainState, split_key
 from r2i_agent.build import cpu_preset_note as cpu_preset_note  # re-exported
 from r2i_agent.build import default_preset
@@ -586,6 +586,11 @@ class R2I(BaseAlgorithm):
         if not vectorized:
             env_action = env_action.squeeze(axis=0)  # as SB3: a 0-d array for Discrete
         return env_action, acting.state_out(agent, new_carry, self._state_keys)
+
+    def record_video(self, folder: str | os.PathLike[str], env_id: str | None = None,
+                     episodes: int = 1, **kwargs: Any) -> list[pathlib.Path]:  # fmt: skip
+        """``episodes`` evaluation episodes to MP4 files in ``folder`` (``r2i_agent.video``)."""
+        return video.record_video(self, folder, env_id, episodes, **kwargs)
 
     def __repr__(self) -> str:
         preset, n_envs = getattr(self, "preset", "?"), getattr(self, "n_envs", "?")

@@ -75,6 +75,11 @@ def build_parser() -> argparse.ArgumentParser:
         help="override a config field, e.g. --set train_ratio=128 (repeatable)",
     )
     train.add_argument("--no-progress", action="store_true", help="hide the progress bar")
+    train.add_argument(
+        "--video",
+        metavar="DIR",
+        help="also record the final evaluation's first episode to DIR as MP4 (the video extra)",
+    )
 
     evaluate = commands.add_parser("eval", help="evaluate a saved agent")
     evaluate.add_argument("model", help="a model.zip written by `r2i train` or R2I.save")
@@ -83,6 +88,11 @@ def build_parser() -> argparse.ArgumentParser:
     evaluate.add_argument("--seed", type=int, default=0, help="seed of the eval env")
     evaluate.add_argument(
         "--stochastic", action="store_true", help="sample actions instead of the actor's mode"
+    )
+    evaluate.add_argument(
+        "--video",
+        metavar="DIR",
+        help="record the episodes to DIR as MP4 (one file per episode; the video extra)",
     )
 
     commands.add_parser("envs", help="list the bundled environment ids")
@@ -193,6 +203,8 @@ def train_command(args: argparse.Namespace) -> int:
         "mean_return": float(mean),
         "std_return": float(std),
     }
+    if args.video:
+        result["videos"] = [str(p) for p in model.record_video(args.video, env_id, seed=args.seed)]
     (out / RESULT_FILE).write_text(json.dumps(result, indent=2) + "\n")
     print(f"Saved {out / MODEL_FILE}, {metrics_path} and {out / CURVE_FILE}.")
     print(
@@ -214,6 +226,11 @@ def eval_command(args: argparse.Namespace) -> int:
         f"Evaluation of {args.model} on {env_id}: mean return {mean:.3f} +/- {std:.3f} over "
         f"{args.episodes} episodes."
     )
+    if args.video:
+        files = model.record_video(
+            args.video, env_id, args.episodes, seed=args.seed, deterministic=not args.stochastic
+        )
+        print(f"Recorded {len(files)} episode(s): {', '.join(str(f) for f in files)}")
     return 0
 
 
@@ -231,7 +248,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         if args.command == "train":
             return train_command(args)
         return eval_command(args)
-    except (ValueError, TypeError, FileNotFoundError) as error:
+    except (ValueError, TypeError, FileNotFoundError, ImportError) as error:
         print(f"r2i {args.command}: error: {error}", file=sys.stderr)
         return 2
 

@@ -89,6 +89,7 @@ class Learner:
         self.recent_skips: collections.deque[tuple[int, int]] = collections.deque()
         self.skip_warned = False
         self.first_skip_warned = False
+        self.skipped_share = 0.0  # of the last SKIP_WINDOW updates (train/skipped_share)
         # Places a train-state (sub)tree as this learner trains (the face: on its device, or
         # replicated over its devices); used when parameters are loaded into it.
         self.place: Callable[[Any], Any] = jax.device_put
@@ -273,6 +274,7 @@ class Learner:
         if metrics is not None:
             self.last_metrics = {k: float(v) for k, v in jax.device_get(metrics).items()}
             self._watch_skips(steps, np.asarray(self.state.skipped) - skipped_before)
+            self.last_metrics["train/skipped_share"] = self.skipped_share
         return self.last_metrics
 
     def _first_skip_message(self, dropped: int, steps: int) -> str:
@@ -306,7 +308,7 @@ class Learner:
         while sum(n for n, _ in recent) - recent[0][0] >= SKIP_WINDOW:
             recent.popleft()  # keep the last SKIP_WINDOW updates (or the last call's)
         updates, dropped = (sum(column) for column in zip(*recent))
-        share = dropped / max(updates, 1)
+        share = self.skipped_share = dropped / max(updates, 1)
         if updates >= SKIP_MIN_UPDATES and share > SKIP_WARN_FRACTION:
             if not self.skip_warned:
                 self.skip_warned = True

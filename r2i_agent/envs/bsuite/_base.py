@@ -76,9 +76,16 @@ class BsuiteChainEnv(EdgeGuard, gym.Env[np.ndarray, int]):
         self._guard_reset()
         return obs, {}
 
+    def _final_info(self, reward: float) -> dict[str, Any]:
+        """The ``info`` of an episode's last step (``{}``; a task with a right answer adds
+        SB3's ``is_success``, which ``rollout/success_rate`` averages)."""
+        del reward
+        return {}
+
     def step(self, action: Any) -> tuple[np.ndarray, float, bool, bool, dict[str, Any]]:
         obs, reward, terminated = self._advance(self._guard_step(action))
-        return self._guard_result(obs, reward, terminated, False, {})
+        info = self._final_info(reward) if terminated else {}
+        return self._guard_result(obs, reward, terminated, False, info)
 
     def render(self) -> np.ndarray | None:
         """An ``(H, W, 3)`` uint8 picture of the state when ``render_mode="rgb_array"``."""

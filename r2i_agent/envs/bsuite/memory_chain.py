@@ -108,6 +108,10 @@ class MemoryChain(BsuiteChainEnv):
         reward = 1.0 if action == self._context[self._query] else -1.0
         return obs, reward, True
 
+    def _final_info(self, reward: float) -> dict[str, Any]:
+        """The query answered right (reward +1) is a success."""
+        return {"is_success": reward > 0}
+
     def _render_grid(self) -> np.ndarray:
         """Row 0: the timeline (past 1, now 2, future 0). Row 1: context bits, query in yellow."""
         width = max(self.memory_length + 1, self.num_bits)
