@@ -55,6 +55,7 @@ nav:
   - Presets and their cost: presets.md
   - Model files: model-format.md
   - Scaling out: scaling.md
+  - rl_zoo3, videos and TensorBoard: ecosystem.md
   - R2I and the paper: paper.md
   - Architecture: architecture.md
   - Benchmarks:  # tools/mkdocs_hooks.py adds every study's page after this one

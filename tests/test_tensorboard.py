@@ -17,13 +17,13 @@ from tensorboard.backend.event_processing.event_accumulator import (  # noqa: E4
 from r2i_agent import R2I  # noqa: E402
 
 TAGS: dict[str, str] = {
-    "train/world_model_loss": "the world-model loss L(θ) (paper Eq. 6; DreamerV3's L(φ))",
-    "train/rew_loss": "its prediction term for the reward (L_pred, reward head)",
-    "train/con_loss": "its prediction term for the continue flag (L_pred, continue head)",
-    "train/dec_obs_loss": "its prediction term for the observation (L_pred, decoder; one "
-    "`dec_<key>_loss` per observation key)",
-    "train/dyn_loss": "the dynamics loss L_dyn (KL of the posterior to the prior, free nats)",
-    "train/rep_loss": "the representation loss L_rep",
+    "train/world_model_loss": "the world-model loss L(θ) (paper Eq. 3, §3.1)",
+    "train/rew_loss": "the reward term of the prediction loss L_pred (Eq. 4)",
+    "train/con_loss": "the continue term of L_pred (Eq. 4)",
+    "train/dec_obs_loss": "the observation (decoder) term of L_pred (Eq. 4); one `dec_<key>_loss` "
+    "per observation key",
+    "train/dyn_loss": "the dynamics loss L_dyn (Eq. 5)",
+    "train/rep_loss": "the representation loss L_rep (Eq. 6)",
     "train/actor_loss": "the actor's loss (REINFORCE with normalised returns and entropy)",
     "train/critic_loss": "the critic's loss (twohot λ-returns, slow-critic regulariser)",
     "train/actor_entropy": "the policy's entropy on imagined states",

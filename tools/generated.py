@@ -511,6 +511,13 @@ def overlap_table() -> str:
     return "\n".join(lines)
 
 
+def tensorboard_tags() -> str:
+    """docs/ecosystem.md: the TensorBoard tags ``tests/test_tensorboard.py`` reads back."""
+    tags = _module(ROOT / "tests" / "test_tensorboard.py").TAGS
+    return "\n".join(["| tag | what it is |", "|---|---|",
+                      *(f"| `{tag}` | {meaning} |" for tag, meaning in tags.items())])  # fmt: skip
+
+
 def docs_studies_table() -> str:
     """The index of the studies, for the docs site (links to its Benchmarks pages)."""
     return studies_table(for_docs=True)
@@ -533,6 +540,7 @@ BLOCKS: list[tuple[str, str, Callable[[], str]]] = [
     ("docs/development.md", "blocks", blocks_table),
     ("benchmarks/results/long_memory/README.md", "sized", sized_runs),
     ("docs/scaling.md", "overlap", overlap_table),
+    ("docs/ecosystem.md", "tensorboard-tags", tensorboard_tags),
 ]
 """(file relative to the repository root, block name, the function that writes its content)."""
 
