@@ -12,15 +12,16 @@ import pytest
 ROOT = Path(__file__).resolve().parents[1]
 
 
-def _generated() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("generated", ROOT / "tools" / "generated.py")
+def _tool(name: str) -> ModuleType:
+    """``tools/<name>.py``, loaded as a module."""
+    spec = importlib.util.spec_from_file_location(name, ROOT / "tools" / f"{name}.py")
     assert spec is not None and spec.loader is not None
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
     return module
 
 
-GENERATED = _generated()
+GENERATED = _tool("generated")
 
 
 @pytest.mark.parametrize("name", [name for _, name, _ in GENERATED.BLOCKS])
@@ -66,15 +67,7 @@ def test_status_table_counts_the_committed_records() -> None:
     assert f"R2I {won}/{len(runs)}" in row
 
 
-def _figures() -> ModuleType:
-    spec = importlib.util.spec_from_file_location("figures", ROOT / "tools" / "figures.py")
-    assert spec is not None and spec.loader is not None
-    module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
-    return module
-
-
-FIGURES = _figures()
+FIGURES = _tool("figures")
 
 
 @pytest.mark.parametrize("path", FIGURES.documents(), ids=lambda p: str(p.relative_to(ROOT)))
