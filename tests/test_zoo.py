@@ -84,16 +84,31 @@ def test_enjoy_plays_the_saved_model_through_the_zoos_loop(trained: dict[str, An
     assert "1 Episodes" in text and "Mean episode length: 51.00" in text
 
 
-def test_optimize_runs_two_trials_of_our_sampler(tmp_path: pathlib.Path) -> None:
-    """Two trials (no train step: the budget is within the prefill, so this checks the
-    sampler, the construction of each sampled config and the zoo's eval callback)."""
+USER_ENV = """
+import gymnasium as gym
+gym.register("UserRepeat-v0", entry_point="r2i_agent.envs.popgym.repeat_previous:RepeatPrevious",
+             kwargs={"num_decks": 1, "k": 4})
+"""
+
+
+def test_optimize_runs_two_trials_of_our_sampler_on_a_users_env(
+    tmp_path: pathlib.Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    """Two trials on an env of the user's own, registered by ``--gym-packages`` (so the
+    config's ``default`` entry applies). No train step: the budget is within the prefill, so
+    this checks the sampler, the construction of each sampled config and the zoo's eval
+    callback and study."""
+    (tmp_path / "user_envs.py").write_text(USER_ENV, encoding="utf-8")
+    monkeypatch.syspath_prepend(str(tmp_path))
     storage = f"sqlite:///{tmp_path / 'study.db'}"
-    argv = ["train", "--algo", "r2i", "--env", ENV, "-n", "64", "--optimize", "--n-trials", "2",
-            "--n-evaluations", "1", "--eval-episodes", "1", "--sampler", "random", "--pruner",
-            "median", "--n-startup-trials", "1", "--storage", storage, "--study-name", "r2i",
-            "--seed", "0", "-f", "logs", "-params", "learning_starts:64"]  # fmt: skip
-    with _in(tmp_path):
+    argv = ["train", "--algo", "r2i", "--env", "UserRepeat-v0", "--gym-packages", "user_envs",
+            "-n", "64", "--optimize", "--n-trials", "2", "--n-evaluations", "1",
+            "--eval-episodes", "1", "--sampler", "random", "--pruner", "median",
+            "--n-startup-trials", "1", "--storage", storage, "--study-name", "r2i", "--seed", "0",
+            "-f", "logs", "-params", "learning_starts:64"]  # fmt: skip
+    with _in(tmp_path) as out:
         assert zoo(argv) == 0
+    assert "Using 'default' hyperparameters" in out.getvalue()
     study = optuna.load_study(study_name="r2i", storage=storage)
     states = optuna.trial.TrialState
     assert len(study.trials) == 2  # --n-trials
