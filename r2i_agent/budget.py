@@ -38,8 +38,8 @@ MEASURED: dict[tuple[str, str], tuple[int, str]] = {
     ),
     ("cpu", "r2i/RepeatPrevious-Hard-v0"): (
         40_960,
-        "mean return 0.90 at 32,768 and 0.97 at 36,864 and 40,960 env steps, seed 0, with the "
-        "S3M sized for its memory (benchmarks/results/long_memory/README.md, sized runs)",
+        "mean return 0.97, 0.96 and 0.97 at 40,960 env steps, seeds 0, 1 and 2, with the S3M "
+        "sized for its memory (benchmarks/results/long_memory/README.md, sized runs)",
     ),
     ("cpu", "r2i/RepeatPrevious-Easy-v0"): (
         30_000,
