@@ -42,7 +42,7 @@ def test_parse_override() -> None:
 def test_train_then_eval(tmp_path: Any, capsys: Any) -> None:
     out = tmp_path / "run"
     argv = ["train", "RepeatPrevious-Easy", "--steps", "110", "--preset", "cpu", "--seed", "0"]
-    argv += ["--out", str(out), "--eval-episodes", "2"]
+    argv += ["--out", str(out), "--eval-episodes", "2", "--video", str(out / "videos")]
     argv += [arg for value in TINY_SET for arg in ("--set", value)]
     assert cli.main(argv) == 0
     printed = capsys.readouterr().out
@@ -58,12 +58,25 @@ def test_train_then_eval(tmp_path: Any, capsys: Any) -> None:
     result = json.loads((out / cli.RESULT_FILE).read_text())
     assert result["steps"] == 110 and result["preset"] == "cpu"
     assert -1.0 <= result["mean_return"] <= 1.0
+    # --video: the final evaluation's first episode (51 steps and the reset frame).
+    assert result["videos"] == [str(out / "videos" / "r2i-episode-0.mp4")]
+    assert _frame_count(out / "videos" / "r2i-episode-0.mp4") == 52
 
-    assert (
-        cli.main(["eval", str(out / cli.MODEL_FILE), "RepeatPrevious-Easy"] + ["--episodes", "1"])
-        == 0
-    )
-    assert "mean return" in capsys.readouterr().out
+    argv = ["eval", str(out / cli.MODEL_FILE), "RepeatPrevious-Easy", "--episodes", "1"]
+    assert cli.main([*argv, "--video", str(tmp_path / "eval")]) == 0
+    printed = capsys.readouterr().out
+    assert "mean return" in printed and "Recorded 1 episode(s)" in printed
+    assert _frame_count(tmp_path / "eval" / "r2i-episode-0.mp4") == 52
+
+
+def _frame_count(path: Any) -> int:
+    import imageio
+
+    reader = imageio.get_reader(path)
+    try:
+        return int(reader.count_frames())
+    finally:
+        reader.close()
 
 
 def test_errors_exit_with_status_2(tmp_path: Any, capsys: Any) -> None:

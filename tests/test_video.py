@@ -1,5 +1,6 @@
 """Evaluation videos (issue 32, item 2): a tiny run records MP4s, read back frame by frame;
-every bundled env renders an RGB frame; the CLI's ``eval --video`` and bad requests."""
+every bundled env renders an RGB frame; bad requests. The CLI's ``--video`` is tested with
+its train and eval commands (tests/test_cli.py)."""
 
 from __future__ import annotations
 
@@ -13,7 +14,6 @@ pytest.importorskip("moviepy")
 imageio = pytest.importorskip("imageio")
 
 from r2i_agent import R2I  # noqa: E402
-from r2i_agent.cli import main as cli  # noqa: E402
 from r2i_agent.envs import bundled_ids  # noqa: E402
 
 TINY = {"batch_size": 2, "batch_length": 8, "learning_starts": 16, "train_ratio": 16}
@@ -46,14 +46,6 @@ def test_record_video_writes_one_mp4_per_episode_with_every_frame(
         count, shape = _frames(path)
         assert count == length + 1  # the reset frame, then one per step
         assert shape == frame.shape  # the env's own frame size
-
-
-def test_the_cli_records_the_evaluation_episodes(model: R2I, tmp_path: pathlib.Path) -> None:
-    model.save(tmp_path / "model.zip")
-    argv = ["eval", str(tmp_path / "model.zip"), "MemoryLength-10", "--episodes", "1",
-            "--video", str(tmp_path / "v")]  # fmt: skip
-    assert cli(argv) == 0
-    assert _frames(tmp_path / "v" / "r2i-episode-0.mp4")[0] == 12
 
 
 def test_a_video_request_that_cannot_be_met_names_the_problem(model: R2I) -> None:
