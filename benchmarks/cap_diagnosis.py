@@ -136,14 +136,21 @@ def collect(model: R2I, env_id: str, seed: int, steps: int, random: bool) -> Seq
     return learner.replay
 
 
-def score(model: R2I, batches: list[dict], k: int) -> tuple[dict[str, Any], dict]:
-    """Every measurement on ``batches`` (a list of replay batches), plus the probe data."""
+def score(model: R2I, batches: list[dict], k: int | None) -> tuple[dict[str, Any], dict]:
+    """Every measurement on ``batches`` (a list of replay batches), plus the probe data.
+
+    ``k`` is RepeatPrevious's lag; ``None`` for a task without one (Autoencode, whose answer
+    lag grows through the playback): then only what needs no answer is scored (the world
+    model's balanced reward accuracy on every rewarded step, the actor's agreement with the
+    world model's best action, entropy, imagined rewards) and the probe data is ``None``."""
     arrays = [posterior_arrays(model, b) for b in batches]
     cat = lambda f: np.concatenate([f(a, b) for a, b in zip(arrays, batches)], 0)  # noqa: E731
     reward = cat(lambda a, b: b["reward"])
     predicted = cat(lambda a, b: a["predicted"])
-    obs = cat(lambda a, b: np.asarray(b["obs"]).reshape(b["reward"].shape))
     is_first = cat(lambda a, b: b["is_first"])
+    if k is None:
+        return score_without_lag(arrays, cat, reward, predicted, is_first), None
+    obs = cat(lambda a, b: np.asarray(b["obs"]).reshape(b["reward"].shape))
     # Reward at step t pays a_{t-1} against o_{t-k}: scored where o_{t-k} is in the window.
     _, reward_valid = harness.scores.lagged_targets(obs, is_first, k)
     # The actor at step t must name o_{t-k+1}, paid at t + 1 (which must be in the episode).
@@ -172,6 +179,29 @@ def score(model: R2I, batches: list[dict], k: int) -> tuple[dict[str, Any], dict
     }
     parts = {name: cat(lambda a, b, name=name: a["parts"][name]) for name in arrays[0]["parts"]}
     return result, {"parts": parts, "obs": obs, "is_first": is_first}
+
+
+def score_without_lag(arrays: list, cat: Any, reward: np.ndarray, predicted: np.ndarray,
+                       is_first: np.ndarray) -> dict[str, Any]:  # fmt: skip
+    """:func:`score`'s measurements that need no answer, on the steps before a paid one."""
+    paid = np.zeros(reward.shape, bool)
+    paid[:, :-1] = (reward[:, 1:] != 0) & ~is_first[:, 1:]
+    imagined, mode = cat(lambda a, b: a["imagined"]), cat(lambda a, b: a["mode"])
+    entropy = cat(lambda a, b: a["entropy"])
+    wm_choice = np.argmax(imagined, -1)
+    rewarded = ~is_first & (reward != 0)
+    best = np.take_along_axis(imagined, wm_choice[..., None], -1)[..., 0]
+    rest = (imagined.sum(-1) - best) / (imagined.shape[-1] - 1)
+    return {
+        "wm_reward_balanced": harness.scores.balanced_accuracy(predicted, reward, rewarded),
+        "actor_agrees_wm": float(np.mean(mode[paid] == wm_choice[paid])),
+        "entropy": float(np.mean(entropy[paid])),
+        "imagined_reward_best": float(np.mean(best[paid])),
+        "imagined_reward_rest": float(np.mean(rest[paid])),
+        "reward_right_share": float(np.mean(reward[rewarded] > 0)),
+        "scored_reward_steps": int(rewarded.sum()),
+        "scored_actor_steps": int(paid.sum()),
+    }
 
 
 def probes(train: dict, test: dict, k: int, n_classes: int = 4) -> dict[str, dict[str, float]]:
@@ -207,7 +237,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         plot(sorted(reports, key=order), folder / "cap_diagnosis.png")
         return {"reports": len(reports)}
     env_id = args.env
-    k = int(gym.make(env_id).unwrapped.k)
+    k = getattr(gym.make(env_id).unwrapped, "k", None)  # RepeatPrevious's lag; None otherwise
+    k = None if k is None else int(k)
     out = pathlib.Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     trained: dict[str, Any] = {}
@@ -250,7 +281,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
         report[name], scored[name] = score(model, batches, k)
         report[name]["actor_loss"] = actor_metrics(model, batches[0])
         print(name, {k_: v for k_, v in report[name].items()}, flush=True)
-    report["probe"] = {
+    report["probe"] = None if k is None else {
         test: probes(scored["replay"], scored[test], k) for test in ("heldout_policy",
                                                                       "heldout_random")
     }  # fmt: skip
@@ -263,7 +294,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
             model, venv, n_eval_episodes=args.episodes, deterministic=deterministic,
             return_episode_rewards=True,
         )  # fmt: skip
-        # An episode's return is (right - wrong) / (N - k): the share right is (1 + G) / 2.
+        # An episode's return is (right - wrong) / (answers): the share right is (1 + G) / 2
+        # (RepeatPrevious pays N - k answers, Autoencode one per card).
         env["deterministic" if deterministic else "sampled"] = {
             "mean_return": float(np.mean(returns)),
             "share_right": float((1 + np.mean(returns)) / 2),

@@ -13,6 +13,7 @@ import pathlib
 from types import ModuleType
 from typing import Any
 
+import numpy as np
 import pytest
 
 from benchmarks import harness
@@ -262,3 +263,23 @@ def test_quickstart_reports_the_readme_command_from_its_json(tmp_path: pathlib.P
     assert "first at or above 0.9 at 3,300 env steps" in text
     quickstart.plot(report, tmp_path / "q.png")
     assert (tmp_path / "q.png").stat().st_size > 0
+
+
+def test_cap_diagnosis_scores_a_task_without_a_lag_from_rewards_alone() -> None:
+    """Autoencode has no fixed lag: the diagnosis scores the world model's reward sign on every
+    rewarded step and the actor's agreement with the world model's best action, by hand here."""
+    diagnosis = _load("cap_diagnosis")
+    reward = np.array([[0.0, 0.1, -0.1, 0.1, 0.0]])
+    predicted = np.array([[9.0, 0.2, -0.3, -0.1, 9.0]])  # right, right, wrong on rewarded steps
+    is_first = np.array([[True, False, False, False, False]])
+    imagined = np.zeros((1, 5, 4))
+    imagined[0, :, 2] = 1.0  # the world model's best action is 2 everywhere
+    mode = np.array([[2, 2, 0, 9, 9]])  # agrees before steps 1 and 3, not before 2 (paid 1-3)
+    arrays = [{"imagined": imagined, "mode": mode, "entropy": np.full((1, 5), 0.5)}]
+    cat = lambda f: np.concatenate([f(a, None) for a in arrays], 0)  # noqa: E731
+    result = diagnosis.score_without_lag(arrays, cat, reward, predicted, is_first)
+    assert result["wm_reward_balanced"] == pytest.approx((1 / 2 + 1) / 2)  # + half, - all right
+    assert result["actor_agrees_wm"] == pytest.approx(2 / 3)
+    assert result["scored_reward_steps"] == 3 and result["scored_actor_steps"] == 3
+    assert result["imagined_reward_best"] == 1.0 and result["imagined_reward_rest"] == 0.0
+    assert result["reward_right_share"] == pytest.approx(2 / 3)
