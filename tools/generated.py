@@ -215,6 +215,13 @@ def memory_summary() -> str:
             f"after {steps} env steps, first at 0.8 or above: {first}; {minutes} min on "
             "one core each."
         )
+    ae = _load("cap_diagnosis/autoencode/autoencode_131k.json")  # why Autoencode stays at chance
+    parts.append(
+        f"On Autoencode-Easy its world model learnt its replay by heart: balanced reward "
+        f"accuracy {ae['replay']['wm_reward_balanced']:.2f} on its own replay, "
+        f"{ae['heldout_policy']['wm_reward_balanced']:.2f} on fresh sequences of its "
+        "policy ([cap_diagnosis](benchmarks/results/cap_diagnosis/README.md))."
+    )
     parts.append(
         "Rows below without a size are the unsized cpu preset (2 x P64 x H128, "
         "train_ratio 256; [cap_diagnosis](benchmarks/results/cap_diagnosis/README.md))."
