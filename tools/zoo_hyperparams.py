@@ -48,12 +48,12 @@ def preset_for(env_id: str) -> str:
 
 def entries() -> dict[str, dict[str, Any]]:
     """``{env_id: entry}`` for every bundled id, then ``default``."""
-    import gymnasium as gym
-
-    import r2i_agent  # noqa: F401 - registers the ids
     from r2i_agent.budget import default_budget
+    from r2i_agent.envs.registration import registered_ids
 
-    ids = sorted(k for k in gym.envs.registry if k.startswith("r2i/"))
+    # The ids the package registers (not the whole registry: atari_id registers other games
+    # on demand, and a test or a user may have done so).
+    ids = sorted(registered_ids())
     out: dict[str, dict[str, Any]] = {}
     for env_id in ids:
         preset = preset_for(env_id)
