@@ -144,7 +144,6 @@ def _generator() -> Any:
 def test_the_shipped_hyperparams_name_every_bundled_id_with_its_budget() -> None:
     from r2i_agent.budget import default_budget
     from r2i_agent.envs import bundled_ids
-
     from r2i_agent.wrappers.atari import atari_id
 
     atari_id("Tetris")  # a game registered on demand (as tests/test_atari.py does) is not listed
