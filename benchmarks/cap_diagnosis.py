@@ -234,6 +234,7 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     if args.plot:
         folder = pathlib.Path(args.plot)
         reports = [json.loads(p.read_text()) for p in sorted(folder.glob("*.json"))]
+        reports = [r for r in reports if r["k"] is not None]  # the lag-free tasks have no probe
         plot(sorted(reports, key=order), folder / "cap_diagnosis.png")
         return {"reports": len(reports)}
     env_id = args.env

@@ -215,7 +215,7 @@ def memory_summary() -> str:
             f"after {steps} env steps, first at 0.8 or above: {first}; {minutes} min on "
             "one core each."
         )
-    ae = _load("cap_diagnosis/autoencode/autoencode_131k.json")  # why Autoencode stays at chance
+    ae = _load("cap_diagnosis/autoencode_131k.json")  # why Autoencode stays at chance
     parts.append(
         f"On Autoencode-Easy its world model learnt its replay by heart: balanced reward "
         f"accuracy {ae['replay']['wm_reward_balanced']:.2f} on its own replay, "
@@ -417,6 +417,7 @@ def cap_diagnosis_table() -> str:
     diagnosis = _benchmark("cap_diagnosis")
     reports = [json.loads(p.read_text(encoding="utf-8"))
                for p in sorted((RESULTS / "cap_diagnosis").glob("*.json"))]  # fmt: skip
+    reports = [r for r in reports if r["k"] is not None]  # RepeatPrevious (Autoencode apart)
     baseline = [r for r in reports if r["key"] == "medium_8k"]
     others = sorted(
         (r for r in reports if r["key"] != "medium_8k"),
