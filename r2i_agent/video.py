@@ -73,9 +73,12 @@ def record_video(
         raise ValueError("the model has no env with a gymnasium id: pass env_id='...'")
     folder = pathlib.Path(folder)
     base = make_render_env(env_id, seed)
-    if fps is not None:
-        base.metadata = {**base.metadata, "render_fps": fps}
-    base.metadata.setdefault("render_fps", 10)
+    # A copy: the env's metadata is usually its class's dict, shared by every instance.
+    base.metadata = {
+        "render_fps": 10,
+        **base.metadata,
+        **({} if fps is None else {"render_fps": fps}),
+    }
     env = RecordVideo(base, str(folder), episode_trigger=lambda _: True,
                       name_prefix=name_prefix, disable_logger=True)  # fmt: skip
     with warnings.catch_warnings():
