@@ -74,14 +74,14 @@ def agents(r2i: dict[str, Any], ppo: dict[str, Any]) -> list[harness.AgentSpec]:
         harness.AgentSpec("recurrent-ppo", "recurrent-ppo", dict(ppo)),
         harness.AgentSpec("r2i-paper-loss", "r2i", {**r2i, "sequence_model": "s3m", **PAPER_LOSS}),
         # Issue 30: the cpu preset's S3M sized for the task's memory (fit_memory), at the
-        # train_ratio of 64 that its MEMORY_SIZES row sets.
-        harness.AgentSpec("r2i-sized", "r2i", {**r2i, "sequence_model": "s3m", **SIZED}),
+        # train_ratio of 64 that its MEMORY_SIZES row sets, unless --r2i-train-ratio names one.
+        harness.AgentSpec("r2i-sized", "r2i", {**SIZED, **r2i, "sequence_model": "s3m"}),
         # The GRU of equal cost per full-agent train step on the sized S3M's batch
         # (benchmarks/results/agent_cost: gru-256 at 0.87x the sized S3M's seconds per step).
         harness.AgentSpec(
             "dreamerv3-gru-sized",
             "r2i",
-            {**r2i, "sequence_model": "gru", **SIZED, **GRU_EQUAL_COST},
+            {**SIZED, **r2i, "sequence_model": "gru", **GRU_EQUAL_COST},
         ),  # fmt: skip
     ]
 
