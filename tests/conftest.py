@@ -10,7 +10,8 @@ os.environ.setdefault("MUJOCO_GL", "osmesa")
 os.environ.setdefault("PYOPENGL_PLATFORM", "osmesa")
 
 # One XLA compilation cache per test session, in a fresh temporary directory removed at exit
-# (the command-line and example tests' subprocesses inherit it). XLA compiles are much of the
+# (pytest-xdist's workers, and the command-line and example tests' subprocesses, inherit it
+# from the process that made it). XLA compiles are much of the
 # suite's time on 2 cores, and several tests build the same agent: the Atari smoke run reuses
 # the Memory Maze run's train step, for instance. JAX stores only compiles of 1 s or more.
 if "JAX_COMPILATION_CACHE_DIR" not in os.environ:
