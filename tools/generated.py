@@ -188,12 +188,12 @@ def memory_summary() -> str:
              f"model alone, scored on held-out RepeatPrevious-k sequences "
              f"([memory_capacity](benchmarks/results/memory_capacity/README.md)): "
              f"{capacity.verdict(records)}"]  # fmt: skip
-    by_run: dict[tuple[str, str], list[dict[str, Any]]] = {}
+    by_run: dict[tuple[str, str, float], list[dict[str, Any]]] = {}  # task, agent, ratio
     for path in sorted((RESULTS / "long_memory").glob("sized_*.json")):
         for r in json.loads(path.read_text(encoding="utf-8"))["records"]:
-            by_run.setdefault((r["task"], r["agent"]), []).append(r)
-    for (task, _), runs in sorted(
-        by_run.items(), key=lambda kv: (kv[0][0], kv[0][1] != "r2i-sized")
+            by_run.setdefault((r["task"], r["agent"], -r["resolved"]["train_ratio"]), []).append(r)
+    for (task, *_), runs in sorted(
+        by_run.items(), key=lambda kv: (kv[0][0], kv[0][1] != "r2i-sized", kv[0][2])
     ):
         runs.sort(key=lambda r: r["seed"])
         size = runs[0]["resolved"]
