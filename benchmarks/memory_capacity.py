@@ -69,7 +69,8 @@ from r2i_agent.config import R2IConfig, get_preset  # noqa: E402
 # from the resolved config, so a name is only a label.
 CONFIGS: dict[str, dict[str, Any]] = {
     "s3m-cpu": {},
-    "s3m-cpu-dt1": {"dt_min": 0.01, "dt_max": 1.0},
+    "s3m-cpu-dt1": {"dt_min": 0.01, "dt_max": 1.0},  # the Delta range 10x faster
+    "s3m-cpu-dt-slow": {"dt_min": 0.0001, "dt_max": 0.01},  # and 10x slower
     "s3m-l2-p128-h128": {"state_size": 128},
     "s3m-l2-p256-h128": {"state_size": 256},
     "s3m-l2-p128-h256": {"state_size": 128, "units": 256, "deter": 256},
@@ -294,6 +295,23 @@ def cheapest(records: list[dict], task: str, model: str, threshold: float = TARG
     return config, s, by, seeds
 
 
+def capacity(records: list[dict]) -> dict[str, str]:
+    """config -> which RepeatPrevious k it holds and where it gives out, in words: every k
+    tried, held (every seed's last record >= TARGET) or the best seed's score."""
+    out = {}
+    for config in dict.fromkeys(r["config"] for r in records):
+        last = [r for r in final(records) if r["config"] == config and r["task"] != "autoencode"]
+        by_k: dict[int, list[float]] = {}
+        for r in last:
+            by_k.setdefault(task_k(r["task"]), []).append(r["reward_accuracy"])
+        if not by_k:
+            continue
+        parts = [f"k = {k} " + ("held" if min(a) >= TARGET else f"not ({max(a):.3f})")
+                 for k, a in sorted(by_k.items())]  # fmt: skip
+        out[config] = ", ".join(parts)
+    return out
+
+
 def probe_of(rec: dict) -> tuple[float, float, str]:
     """(best part's probe, all parts', how to read them) of a record: the next answer's probe
     where the record has it (chance 0.25), else the paid answer's (h and x hold a_{t-1}, which
@@ -336,6 +354,11 @@ def verdict(records: list[dict]) -> str:
                          f"{most[0] / s3m[1]:.2f}x the S3M's")  # fmt: skip
             text += "."
         lines.append(text)
+    held = capacity(records)
+    if held:
+        lines.append("How many past observations each world model holds at once (RepeatPrevious-k, "
+                     f"{TARGET} balanced on every seed at its last update count): "
+                     + "; ".join(f"`{c}` {text}" for c, text in held.items()) + ".")  # fmt: skip
     cpu = [r for r in final(records) if r["config"] == "s3m-cpu" and r["task"] == "repeat32"]
     if cpu:
         r = cpu[0]
