@@ -3,6 +3,7 @@ recurrent inference."""
 
 from __future__ import annotations
 
+import importlib
 from typing import Any
 
 import jax
@@ -138,7 +139,17 @@ def test_multi_agent_predictor_separate_states() -> None:
 
 # --------------------------------------------------------------- a built-in PettingZoo env
 def _pursuit(max_cycles: int) -> Any:
-    pursuit = pytest.importorskip("pettingzoo.sisl.pursuit_v5", reason="needs pygame")
+    pytest.importorskip("pygame", reason="SISL Pursuit needs pygame (the pettingzoo extra)")
+    # pettingzoo 1.28 ships pursuit_v6 and no pursuit_v5 (older ones the reverse); an
+    # importorskip of one name skipped these tests silently there, so the first that imports.
+    for name in ("pursuit_v6", "pursuit_v5"):
+        try:
+            pursuit = importlib.import_module(f"pettingzoo.sisl.{name}")
+            break
+        except ImportError:
+            continue
+    else:
+        raise AssertionError("pettingzoo.sisl has neither pursuit_v6 nor pursuit_v5")
     return pursuit.parallel_env(max_cycles=max_cycles, n_pursuers=4, n_evaders=6)
 
 
