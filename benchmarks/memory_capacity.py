@@ -71,6 +71,7 @@ CONFIGS: dict[str, dict[str, Any]] = {
     "s3m-cpu": {},
     "s3m-cpu-dt1": {"dt_min": 0.01, "dt_max": 1.0},  # the Delta range 10x faster
     "s3m-cpu-dt-slow": {"dt_min": 0.0001, "dt_max": 0.01},  # and 10x slower
+    "s3m-l2-p64-h256": {"units": 256, "deter": 256},  # the cpu preset's P, wider H
     "s3m-l2-p128-h128": {"state_size": 128},
     "s3m-l2-p256-h128": {"state_size": 256},
     "s3m-l2-p128-h256": {"state_size": 128, "units": 256, "deter": 256},
