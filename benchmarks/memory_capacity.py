@@ -313,6 +313,25 @@ def capacity(records: list[dict]) -> dict[str, str]:
     return out
 
 
+def timescales(records: list[dict]) -> list[str]:
+    """A sentence per k on which S3Ms of one size were run at more than one Delta range."""
+    lines = []
+    groups: dict[tuple, dict[tuple[float, float], dict]] = {}
+    for r in final(records):
+        z = r["sizes"]
+        if r["model"] == "s3m" and r["task"] != "autoencode" and "dt_min" in z:
+            size = (z["layers"], z["P"], z["units"], r["task"])
+            groups.setdefault(size, {})[(z["dt_min"], z["dt_max"])] = r
+    for (layers, p, h, task), by_dt in groups.items():
+        if len(by_dt) < 2:
+            continue
+        parts = ", ".join(f"[{lo:g}, {hi:g}] {r['reward_accuracy']:.3f} after {r['updates']}"
+                          for (lo, hi), r in sorted(by_dt.items()))  # fmt: skip
+        lines.append(f"The Delta range at {layers} x P {p} x H {h}, k = {task_k(task)} "
+                     f"(balanced accuracy; the paper's range is [0.001, 0.1]): {parts}.")  # fmt: skip
+    return lines
+
+
 def probe_of(rec: dict) -> tuple[float, float, str]:
     """(best part's probe, all parts', how to read them) of a record: the next answer's probe
     where the record has it (chance 0.25), else the paid answer's (h and x hold a_{t-1}, which
@@ -360,6 +379,7 @@ def verdict(records: list[dict]) -> str:
         lines.append("How many past observations each world model holds at once (RepeatPrevious-k, "
                      f"{TARGET} balanced on every seed at its last update count): "
                      + "; ".join(f"`{c}` {text}" for c, text in held.items()) + ".")  # fmt: skip
+    lines += timescales(records)
     cpu = [r for r in final(records) if r["config"] == "s3m-cpu" and r["task"] == "repeat32"]
     if cpu:
         r = cpu[0]
