@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import contextlib
 import warnings
+from collections.abc import Collection
 from dataclasses import dataclass
 from typing import Any
 
@@ -47,6 +48,28 @@ MEASURED: dict[tuple[str, str], tuple[int, str]] = {
         "test_repeat_previous_easy_cpu_preset_learns)",
     ),
 }
+
+# (preset, env id) -> config fields measured to matter for that task beyond the sizing rule
+# (``R2IConfig.fit_memory_steps``), and the run that showed it. ``R2I(...)`` applies them
+# when the preset sizes itself (``fit_memory``) and the user did not set the field.
+MEASURED_SETTINGS: dict[tuple[str, str], tuple[dict[str, float], str]] = {
+    ("cpu", "r2i/Autoencode-Easy-v0"): (
+        {"train_ratio": 16.0},
+        "at the sized S3M's train_ratio of 64 its world model learnt its replay by heart and "
+        "the agent stayed at chance; at 16 it learns (benchmarks/results/long_memory/README.md, "
+        "sized runs; benchmarks/results/cap_diagnosis/README.md)",
+    ),
+}
+
+
+def measured_settings(
+    preset: str, env_id: str | None, keep: Collection[str] = ()
+) -> tuple[dict[str, float], str | None]:
+    """The :data:`MEASURED_SETTINGS` of ``(preset, env_id)`` less the fields in ``keep`` (the
+    user's own), and why; ``({}, None)`` when there are none."""
+    settings, why = MEASURED_SETTINGS.get((preset, env_id or ""), ({}, None))
+    settings = {name: value for name, value in settings.items() if name not in keep}
+    return settings, why if settings else None
 
 
 @dataclass(frozen=True)

@@ -204,7 +204,13 @@ def build_config(
     config = get_preset(preset).override(**overrides)
     sized = None
     if venv is not None:
-        config, sized = config.fit_memory_steps(budget.memory_steps(venv), keep=overrides)
+        keep, tuned, env_id = set(overrides), {}, budget.env_id(venv)
+        if config.fit_memory:  # settings measured for this very task, then the sizing rule
+            tuned, _ = budget.measured_settings(config.preset, env_id, keep)
+            config, keep = config.override(**tuned), keep | set(tuned)
+        config, sized = config.fit_memory_steps(budget.memory_steps(venv), keep=keep)
+        if sized is not None and tuned:
+            sized += f" ({', '.join(tuned)} measured for {env_id})"
     if venv is not None and "batch_length" not in overrides:
         # Presets with window_episodes (the cpu preset) replay whole episodes.
         config = config.fit_window(budget.episode_steps(venv))

@@ -559,13 +559,14 @@ def _cpu() -> R2IConfig:
 
 # The S3M that holds k past observations at once, as (largest k, overrides of the cpu
 # preset), measured with the world model alone on RepeatPrevious-k (held-out balanced reward
-# accuracy >= 0.95; benchmarks/results/memory_capacity/README.md). Beyond the last row its
-# sizes are used, untested. The larger S3M trains at the paper's POPGym train_ratio of 64:
+# accuracy >= 0.95 within 2000 updates; benchmarks/results/memory_capacity/README.md): the
+# cpu preset's own S3M holds k = 4 but not 8, 16 or 32. Beyond the last row its sizes are
+# used, untested. The larger S3M trains at the paper's POPGym train_ratio of 64:
 # at the cpu preset's 256 the world model learns its small replay by heart instead
 # (benchmarks/results/cap_diagnosis/README.md), and this is the agent measured in
 # benchmarks/results/long_memory/README.md ("sized runs").
 MEMORY_SIZES: tuple[tuple[int, dict[str, float]], ...] = (
-    (16, {}),
+    (4, {}),
     (64, {"n_layers": 3, "state_size": 256, "units": 256, "deter": 256, "train_ratio": 64.0}),
 )
 

@@ -206,10 +206,10 @@ def test_fit_memory_steps_picks_the_measured_sizes() -> None:
     from r2i_agent.config import MEMORY_SIZES
 
     cpu = get_preset("cpu")
-    for steps in (None, 0, 1, 4, 16):
+    for steps in (None, 0, 1, 4):
         assert cpu.fit_memory_steps(steps) == (cpu, None)
     large = MEMORY_SIZES[-1][1]
-    for steps in (17, 32, 52, 64):
+    for steps in (5, 8, 16, 32, 52, 64):
         fitted, note = cpu.fit_memory_steps(steps)
         ssm = fitted.world_model.ssm
         assert (ssm.n_layers, ssm.state_size, fitted.world_model.units) == (
@@ -250,6 +250,31 @@ def test_no_preset_on_a_cpu_picks_the_cpu_preset_and_says_so_in_one_line(
     assert capsys.readouterr().out.strip().splitlines() == [
         'R2I: no GPU or TPU found: preset "cpu" (preset="bsuite" gives the paper\'s GPU sizes).'
     ]
+
+
+@pytest.mark.cpu_default
+def test_settings_measured_for_a_task_apply_unless_the_user_sets_them(
+    capsys: pytest.CaptureFixture,
+) -> None:
+    from r2i_agent.budget import MEASURED_SETTINGS, measured_settings
+
+    settings, why = MEASURED_SETTINGS["cpu", "r2i/Autoencode-Easy-v0"]
+    assert settings == {"train_ratio": 16.0} and "long_memory" in why
+    assert measured_settings("cpu", "r2i/Autoencode-Easy-v0", keep={"train_ratio"}) == ({}, None)
+    assert measured_settings("cpu", None) == ({}, None)
+    model = R2I("Autoencode-Easy", _init_setup_model=False)
+    assert model._config_data["train_ratio"] == 16.0
+    assert model._config_data["world_model"]["ssm"]["state_size"] == 256  # still sized
+    line = capsys.readouterr().out
+    assert "train_ratio 16 (train_ratio measured for r2i/Autoencode-Easy-v0)" in line
+    # The user's own value, another task, another preset or no sizing: not applied.
+    assert R2I("Autoencode-Easy", train_ratio=32, _init_setup_model=False)._config_data[
+        "train_ratio"] == 32.0  # fmt: skip
+    assert R2I("RepeatPrevious-Hard", _init_setup_model=False)._config_data["train_ratio"] == 64
+    paper = R2I("Autoencode-Easy", preset="small-memory", _init_setup_model=False)
+    assert paper._config_data["train_ratio"] == get_preset("small-memory").train_ratio
+    unsized = R2I("Autoencode-Easy", preset="cpu", fit_memory=False, _init_setup_model=False)
+    assert unsized._config_data["train_ratio"] == get_preset("cpu").train_ratio
 
 
 def test_a_gpu_machine_keeps_the_paper_default() -> None:

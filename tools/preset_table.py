@@ -11,6 +11,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 
+from r2i_agent.budget import measured_settings
 from r2i_agent.config import MEMORY_SIZES, PRESETS, R2IConfig, get_preset
 
 # Source keys (the legend under the table).
@@ -163,7 +164,8 @@ def memory_sizes_table(records: list[dict]) -> str:
         if steps is None:
             others.append(name)
             continue
-        fitted, _ = cpu.fit_memory_steps(steps)
+        tuned, _ = measured_settings("cpu", env_id)  # as R2I(env_id) applies them
+        fitted, _ = cpu.override(**tuned).fit_memory_steps(steps, keep=set(tuned))
         wm = fitted.world_model
         sizes = (wm.ssm.n_layers, wm.ssm.state_size, wm.units)
         times = [r["s_per_update"] for r in records if r["model"] == "s3m"
