@@ -327,8 +327,9 @@ def timescales(records: list[dict]) -> list[str]:
             continue
         parts = ", ".join(f"[{lo:g}, {hi:g}] {r['reward_accuracy']:.3f} after {r['updates']}"
                           for (lo, hi), r in sorted(by_dt.items()))  # fmt: skip
-        lines.append(f"The Delta range at {layers} x P {p} x H {h}, k = {task_k(task)} "
-                     f"(balanced accuracy; the paper's range is [0.001, 0.1]): {parts}.")  # fmt: skip
+        where = f"{layers} x P {p} x H {h}, k = {task_k(task)}"
+        lines.append(f"The Delta range at {where} (balanced accuracy; the paper's range is "
+                     f"[0.001, 0.1]): {parts}.")  # fmt: skip
     return lines
 
 
