@@ -135,19 +135,26 @@ def test_capacity_tiny_run_writes_records_plot_and_verdict(
 
 
 def test_capacity_verdict_names_the_cheapest_holder(capacity: ModuleType) -> None:
-    def rec(config: str, model: str, task: str, acc: float, s: float) -> dict:
+    def rec(config: str, model: str, task: str, acc: float, s: float, dt_max: float = 0.1) -> dict:
+        layers = 3 if config == "s3m-b" else 2
+        sizes = ({"layers": layers, "P": 64, "units": 128, "dt_min": 0.001, "dt_max": dt_max}
+                 if model == "s3m" else {"units": 256, "deter": 256})  # fmt: skip
         return {"config": config, "model": model, "task": task, "updates": 3000, "seed": 0,
-                "reward_accuracy": acc, "probe_accuracy": {"h": 0.3}, "s_per_update": s,
-                "flops_per_update": 1e9}  # fmt: skip
+                "sizes": sizes, "reward_accuracy": acc, "probe_accuracy": {"h": 0.3},
+                "s_per_update": s, "flops_per_update": 1e9}  # fmt: skip
 
     records = [
         rec("s3m-a", "s3m", "repeat32", 0.97, 0.2),
         rec("s3m-b", "s3m", "repeat32", 0.99, 0.4),
+        rec("s3m-a-fast", "s3m", "repeat32", 0.50, 0.2, dt_max=1.0),
         rec("gru-a", "gru", "repeat32", 0.96, 0.5),
         rec("s3m-a", "s3m", "repeat64", 0.80, 0.2),
         rec("gru-a", "gru", "repeat64", 0.60, 0.5),
     ]
     text = capacity.verdict(records)
+    assert "`s3m-a` k = 32 held, k = 64 not (0.800)" in text
+    assert "The Delta range at 2 x P 64 x H 128, k = 32" in text
+    assert "[0.001, 0.1] 0.970 after 3000, [0.001, 1] 0.500 after 3000" in text
     assert "k = 32: the cheapest S3M holding 0.95 balanced reward accuracy on every seed (1)" in (
         text
     )
