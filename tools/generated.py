@@ -197,7 +197,8 @@ def memory_summary() -> str:
     ):
         runs.sort(key=lambda r: r["seed"])
         size = runs[0]["resolved"]
-        firsts = [next((p["env_steps"] for p in r["curve"] if p["mean_return"] >= 0.8), None)
+        goal = _benchmark("long_memory").TARGETS[task]  # the target for the task
+        firsts = [next((p["env_steps"] for p in r["curve"] if p["mean_return"] >= goal), None)
                   for r in runs]  # fmt: skip
         seeds = ", ".join(str(r["seed"]) for r in runs)
         returns = ", ".join(f"{r['final_return']:.2f}" for r in runs)
@@ -212,15 +213,16 @@ def memory_summary() -> str:
                    f"[agent_cost](benchmarks/results/agent_cost/README.md))")  # fmt: skip
         parts.append(
             f"{who} on {task}, seed{'s' if len(runs) > 1 else ''} {seeds}: return {returns} "
-            f"after {steps} env steps, first at 0.8 or above: {first}; {minutes} min on "
-            "one core each."
+            f"after {steps} env steps, first at its target {goal:g} or above: {first}; "
+            f"{minutes} min on one core each."
         )
-    ae = _load("cap_diagnosis/autoencode_131k.json")  # why Autoencode stays at chance
+    ae, tr16 = (_load(f"cap_diagnosis/autoencode_{k}.json") for k in ("131k", "tr16"))
     parts.append(
-        f"On Autoencode-Easy its world model learnt its replay by heart: balanced reward "
-        f"accuracy {ae['replay']['wm_reward_balanced']:.2f} on its own replay, "
-        f"{ae['heldout_policy']['wm_reward_balanced']:.2f} on fresh sequences of its "
-        "policy ([cap_diagnosis](benchmarks/results/cap_diagnosis/README.md))."
+        f"On Autoencode-Easy at train_ratio 64 its world model learnt its replay by heart: "
+        f"balanced reward accuracy {ae['replay']['wm_reward_balanced']:.2f} on its own replay, "
+        f"{ae['heldout_policy']['wm_reward_balanced']:.2f} on fresh sequences of its policy; "
+        f"at 16, {tr16['heldout_policy']['wm_reward_balanced']:.2f} on fresh sequences "
+        "([cap_diagnosis](benchmarks/results/cap_diagnosis/README.md))."
     )
     parts.append(
         "Rows below without a size are the unsized cpu preset (2 x P64 x H128, "
