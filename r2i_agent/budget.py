@@ -13,7 +13,10 @@ import contextlib
 import warnings
 from collections.abc import Collection
 from dataclasses import dataclass
-from typing import Any
+from typing import TYPE_CHECKING, Any
+
+if TYPE_CHECKING:
+    from r2i_agent.config import R2IConfig
 
 # (preset, env id) -> env steps measured to reach the task's target on this project's 2-core
 # CPU, with the command that showed it.
@@ -70,6 +73,24 @@ def measured_settings(
     settings, why = MEASURED_SETTINGS.get((preset, env_id or ""), ({}, None))
     settings = {name: value for name, value in settings.items() if name not in keep}
     return settings, why if settings else None
+
+
+def fit_task(
+    config: R2IConfig, env_id: str | None, memory_steps: int | None, keep: Collection[str] = ()
+) -> tuple[R2IConfig, str | None]:
+    """``config`` fitted to one task as ``R2I(env)`` does it: the :data:`MEASURED_SETTINGS` of
+    ``(config.preset, env_id)`` when the preset sizes itself (``fit_memory``), then the
+    sizing rule (``R2IConfig.fit_memory_steps``) for ``memory_steps``; fields in ``keep`` (the
+    user's own) stay as they are. Returns the config and what changed, in words (``None``
+    when the sizing rule changed nothing)."""
+    tuned: dict[str, float] = {}
+    if config.fit_memory:
+        tuned, _ = measured_settings(config.preset, env_id, keep)
+        config = config.override(**tuned)
+    config, sized = config.fit_memory_steps(memory_steps, keep=set(keep) | set(tuned))
+    if sized is not None and tuned:
+        sized += f" ({', '.join(tuned)} measured for {env_id})"
+    return config, sized
 
 
 @dataclass(frozen=True)

@@ -204,13 +204,10 @@ def build_config(
     config = get_preset(preset).override(**overrides)
     sized = None
     if venv is not None:
-        keep, tuned, env_id = set(overrides), {}, budget.env_id(venv)
-        if config.fit_memory:  # settings measured for this very task, then the sizing rule
-            tuned, _ = budget.measured_settings(config.preset, env_id, keep)
-            config, keep = config.override(**tuned), keep | set(tuned)
-        config, sized = config.fit_memory_steps(budget.memory_steps(venv), keep=keep)
-        if sized is not None and tuned:
-            sized += f" ({', '.join(tuned)} measured for {env_id})"
+        # settings measured for this very task, then the sizing rule
+        config, sized = budget.fit_task(
+            config, budget.env_id(venv), budget.memory_steps(venv), keep=set(overrides)
+        )
     if venv is not None and "batch_length" not in overrides:
         # Presets with window_episodes (the cpu preset) replay whole episodes.
         config = config.fit_window(budget.episode_steps(venv))

@@ -277,6 +277,36 @@ def test_settings_measured_for_a_task_apply_unless_the_user_sets_them(
     assert unsized._config_data["train_ratio"] == get_preset("cpu").train_ratio
 
 
+def test_fit_task_is_the_measured_settings_then_the_sizing_rule() -> None:
+    """One path fits a config to a task, for ``R2I(env)`` and the docs' sizes table alike:
+    the same result as composing its two steps by hand, for every (preset, keep) case."""
+    from r2i_agent.budget import fit_task, measured_settings
+
+    env_id = "r2i/Autoencode-Easy-v0"
+    for preset, keep in (("cpu", ()), ("cpu", {"train_ratio"}), ("cpu", {"state_size"}),
+                         ("small-memory", ())):  # fmt: skip
+        config = get_preset(preset)
+        tuned = measured_settings(preset, env_id, keep)[0] if config.fit_memory else {}
+        expected, sized = config.override(**tuned).fit_memory_steps(52, set(keep) | set(tuned))
+        fitted, note = fit_task(config, env_id, 52, keep)
+        assert fitted == expected
+        if sized is None:
+            assert note is None
+        else:
+            assert note is not None and note.startswith(sized)
+            assert note.endswith("(train_ratio measured for r2i/Autoencode-Easy-v0)") == bool(
+                tuned)  # fmt: skip
+    cpu = get_preset("cpu")
+    assert fit_task(cpu, env_id, 52)[0].train_ratio == 16.0
+    mine = cpu.override(train_ratio=32.0)  # the user's own value stays
+    assert fit_task(mine, env_id, 52, keep={"train_ratio"})[0].train_ratio == 32.0
+    assert fit_task(cpu, "r2i/RepeatPrevious-Hard-v0", 64)[0].train_ratio == 64.0
+    assert fit_task(cpu, None, None) == (cpu, None)
+    # A preset that does not size itself takes no measured settings either.
+    unsized = cpu.override(fit_memory=False)
+    assert fit_task(unsized, env_id, 52) == (unsized, None)
+
+
 def test_a_gpu_machine_keeps_the_paper_default() -> None:
     # (the suite's autouse fixture makes has_accelerator() True here)
     assert R2I("RepeatPrevious-Hard", _init_setup_model=False).preset == "small-memory"

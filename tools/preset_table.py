@@ -11,7 +11,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Callable
 
-from r2i_agent.budget import measured_settings
+from r2i_agent.budget import fit_task
 from r2i_agent.config import MEMORY_SIZES, PRESETS, R2IConfig, get_preset
 
 # Source keys (the legend under the table).
@@ -164,8 +164,7 @@ def memory_sizes_table(records: list[dict]) -> str:
         if steps is None:
             others.append(name)
             continue
-        tuned, _ = measured_settings("cpu", env_id)  # as R2I(env_id) applies them
-        fitted, _ = cpu.override(**tuned).fit_memory_steps(steps, keep=set(tuned))
+        fitted, _ = fit_task(cpu, env_id, steps)  # as R2I(env_id) does it
         wm = fitted.world_model
         sizes = (wm.ssm.n_layers, wm.ssm.state_size, wm.units)
         times = [r["s_per_update"] for r in records if r["model"] == "s3m"
