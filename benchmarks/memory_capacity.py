@@ -314,22 +314,27 @@ def capacity(records: list[dict]) -> dict[str, str]:
 
 
 def timescales(records: list[dict]) -> list[str]:
-    """A sentence per k on which S3Ms of one size were run at more than one Delta range."""
+    """A sentence per k on which S3Ms of one size were run at more than one Delta range; each
+    range's lowest final accuracy over its seeds (the "every seed" reading of the verdict)."""
     lines = []
-    groups: dict[tuple, dict[tuple[float, float], dict]] = {}
+    groups: dict[tuple, dict[tuple[float, float], list[dict]]] = {}
     for r in final(records):
         z = r["sizes"]
         if r["model"] == "s3m" and r["task"] != "autoencode" and "dt_min" in z:
             size = (z["layers"], z["P"], z["units"], r["task"])
-            groups.setdefault(size, {})[(z["dt_min"], z["dt_max"])] = r
+            groups.setdefault(size, {}).setdefault((z["dt_min"], z["dt_max"]), []).append(r)
     for (layers, p, h, task), by_dt in groups.items():
         if len(by_dt) < 2:
             continue
-        parts = ", ".join(f"[{lo:g}, {hi:g}] {r['reward_accuracy']:.3f} after {r['updates']}"
-                          for (lo, hi), r in sorted(by_dt.items()))  # fmt: skip
+        parts = []
+        for (lo, hi), runs in sorted(by_dt.items()):
+            low = min(runs, key=lambda r: r["reward_accuracy"])
+            seeds = "" if len(runs) == 1 else f" (the lowest of {len(runs)} seeds)"
+            parts.append(f"[{lo:g}, {hi:g}] {low['reward_accuracy']:.3f}{seeds} after "
+                         f"{low['updates']}")  # fmt: skip
         where = f"{layers} x P {p} x H {h}, k = {task_k(task)}"
         lines.append(f"The Delta range at {where} (balanced accuracy; the paper's range is "
-                     f"[0.001, 0.1]): {parts}.")  # fmt: skip
+                     f"[0.001, 0.1]): {', '.join(parts)}.")  # fmt: skip
     return lines
 
 

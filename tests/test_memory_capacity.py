@@ -155,6 +155,12 @@ def test_capacity_verdict_names_the_cheapest_holder(capacity: ModuleType) -> Non
     assert "`s3m-a` k = 32 held, k = 64 not (0.800)" in text
     assert "The Delta range at 2 x P 64 x H 128, k = 32" in text
     assert "[0.001, 0.1] 0.970 after 3000, [0.001, 1] 0.500 after 3000" in text
+    # More seeds of one Delta range: its lowest, said so, not whichever seed came last.
+    again = {**rec("s3m-a-fast", "s3m", "repeat32", 0.40, 0.2, dt_max=1.0), "seed": 1}
+    text = capacity.verdict([*records, again])
+    assert "[0.001, 1] 0.400 (the lowest of 2 seeds) after 3000" in text
+    text = capacity.verdict([*records, {**again, "reward_accuracy": 0.9}])
+    assert "[0.001, 1] 0.500 (the lowest of 2 seeds) after 3000" in text
     assert "k = 32: the cheapest S3M holding 0.95 balanced reward accuracy on every seed (1)" in (
         text
     )
