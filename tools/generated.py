@@ -156,8 +156,9 @@ def _sized_rows() -> list[list[str]]:
             size = r["resolved"]
             shape = (f"{size['n_layers']} x P {size['state_size']} x H {size['units']}"
                      if size["sequence_model"] == "s3m" else f"GRU {size['units']}")  # fmt: skip
-            first = next((p["env_steps"] for p in r["curve"] if p["mean_return"] >= 0.8), None)
-            reached = f", first >= 0.8 at {first:,}" if first else ""
+            goal = _benchmark("long_memory").TARGETS.get(task, SOLVED)  # the task's own target
+            first = next((p["env_steps"] for p in r["curve"] if p["mean_return"] >= goal), None)
+            reached = f", first >= {goal:g} at {first:,}" if first else ""
             stop = ", stopped" if r.get("partial") else ""
             cells.append(f"{r['agent']} ({shape}, train_ratio {size['train_ratio']:g}) seed "
                          f"{r['seed']}: return {r['final_return']:.2f}{reached}{stop}")  # fmt: skip
