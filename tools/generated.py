@@ -203,7 +203,8 @@ def memory_summary() -> str:
                   for r in runs]  # fmt: skip
         seeds = ", ".join(str(r["seed"]) for r in runs)
         returns = ", ".join(f"{r['final_return']:.2f}" for r in runs)
-        steps = ", ".join(f"{r['env_steps']:,}" for r in runs)
+        steps = ", ".join(f"{r['env_steps']:,}{' (stopped)' * bool(r.get('partial'))}"
+                          for r in runs)  # fmt: skip
         first = ", ".join(f"at {f:,}" if f else "never" for f in firsts)
         minutes = ", ".join(f"{r['wall_s'] / 60:.0f}" for r in runs)
         if size["sequence_model"] == "s3m":
