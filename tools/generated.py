@@ -143,7 +143,7 @@ def _long_memory_rows() -> list[list[str]]:
 def _sized_rows() -> list[list[str]]:
     """long_memory's runs at the sized cpu preset (issue 30): one row per task."""
     rows: dict[str, list[dict[str, Any]]] = {}
-    machine = None
+    machine, targets = None, _benchmark("long_memory").TARGETS
     for path in sorted((RESULTS / "long_memory").glob("sized_*.json")):
         data = json.loads(path.read_text(encoding="utf-8"))
         machine = machine or data["machine"]
@@ -156,7 +156,7 @@ def _sized_rows() -> list[list[str]]:
             size = r["resolved"]
             shape = (f"{size['n_layers']} x P {size['state_size']} x H {size['units']}"
                      if size["sequence_model"] == "s3m" else f"GRU {size['units']}")  # fmt: skip
-            goal = _benchmark("long_memory").TARGETS.get(task, SOLVED)  # the task's own target
+            goal = targets.get(task, SOLVED)  # the task's own target
             first = next((p["env_steps"] for p in r["curve"] if p["mean_return"] >= goal), None)
             reached = f", first >= {goal:g} at {first:,}" if first else ""
             stop = ", stopped" if r.get("partial") else ""
