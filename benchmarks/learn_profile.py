@@ -2,7 +2,7 @@
 
 One command::
 
-    python -m benchmarks.learn_profile [--quick | --tiny] [--out DIR] [--steps N]
+    python -m benchmarks.learn_profile [--quick | --tiny | --sized] [--out DIR] [--steps N]
 
 For each task (``r2i/RepeatPrevious-Easy-v0`` and ``r2i/MemoryLength-100-v0``) it builds
 ``R2I(task, preset="cpu")`` (the preset sizes the replay window from the episode: 8 x 128 and
@@ -22,6 +22,11 @@ Each jitted function's achieved GFLOP/s (XLA ``cost_analysis``, ``lax.scan`` bod
 once per iteration by ``harness.count_flops``, as in the speed study) is reported against the
 machine's matmul peak, measured in the same run. Writes ``<out>/learn_profile.json`` and
 ``.png`` and prints a table.
+
+``--sized`` (issue 30) profiles instead ``long_memory``'s two sized agents as its Autoencode-Easy
+runs train them (``r2i-sized`` and ``dreamerv3-gru-sized`` at ``train_ratio`` 16, 4 x 256
+windows), 4096 env steps each, to ``<out>/learn_profile_sized.json`` and ``.png``: where the two
+runs' wall times part although their train steps were matched in cost on another task's spaces.
 """
 
 from __future__ import annotations
@@ -48,15 +53,29 @@ from r2i_agent.world_model import world_model_loss  # noqa: E402
 
 TASKS = ("r2i/RepeatPrevious-Easy-v0", "r2i/MemoryLength-100-v0")
 STAGES = ("env", "policy_step", "transfer", "replay_insert", "replay_sample", "train_step")
+TINY = dict(batch_size=2, batch_length=8, learning_starts=32, train_ratio=16)
+SIZED_TASK = "r2i/Autoencode-Easy-v0"
+
+
+def sized_runs() -> list[tuple[str, str, dict[str, Any]]]:
+    """Issue 30: long_memory's ``r2i-sized`` and ``dreamerv3-gru-sized`` agents as its
+    Autoencode-Easy runs train them (``--r2i-train-ratio 16``), for where their wall times part."""
+    from benchmarks import long_memory
+
+    specs = {s.name: s.kwargs for s in long_memory.agents(long_memory.R2I_CPU, {})}
+    return [
+        (name, SIZED_TASK, {k: v for k, v in specs[name].items() if k != "preset"}
+         | {"train_ratio": 16.0})
+        for name in ("r2i-sized", "dreamerv3-gru-sized")
+    ]  # fmt: skip
+
+
+# Each mode profiles runs of (label, env id, R2I overrides), and writes <out>/<stem>.json.
 MODES: dict[str, dict[str, Any]] = {
-    "full": dict(tasks=TASKS, steps=2048, repeats=10, overrides={}),
-    "quick": dict(tasks=TASKS[:1], steps=512, repeats=5, overrides={}),
-    "tiny": dict(
-        tasks=TASKS[:1],
-        steps=64,
-        repeats=2,
-        overrides=dict(batch_size=2, batch_length=8, learning_starts=32, train_ratio=16),
-    ),  # fmt: skip
+    "full": dict(runs=lambda: [(t, t, {}) for t in TASKS], steps=2048, repeats=10),
+    "quick": dict(runs=lambda: [(TASKS[0], TASKS[0], {})], steps=512, repeats=5),
+    "tiny": dict(runs=lambda: [(TASKS[0], TASKS[0], TINY)], steps=64, repeats=2),
+    "sized": dict(runs=sized_runs, steps=4096, repeats=10, stem="learn_profile_sized"),
 }
 
 
@@ -168,7 +187,9 @@ def time_parts(model: R2I, repeats: int) -> dict[str, dict[str, Any]]:
     return out
 
 
-def profile_task(env_id: str, steps: int, repeats: int, overrides: dict[str, Any]) -> dict:
+def profile_task(
+    env_id: str, steps: int, repeats: int, overrides: dict[str, Any], label: str | None = None
+) -> dict:
     model = R2I(env_id, preset="cpu", seed=0, **overrides)
     cfg = model.config
     timers = Timers()
@@ -196,7 +217,9 @@ def profile_task(env_id: str, steps: int, repeats: int, overrides: dict[str, Any
     fractions["python"] = python / wall
     model.env.close()
     return {
+        "label": label or env_id,
         "env_id": env_id,
+        "sequence_model": cfg.world_model.sequence_model,
         "batch_size": cfg.batch_size,
         "batch_length": cfg.batch_length,
         "train_ratio": cfg.train_ratio,
@@ -231,17 +254,25 @@ def run(mode: str, out: str | os.PathLike[str], steps: int | None = None) -> dic
         "matmul_peak": {k: v for k, v in peak.items() if k != "times_s"},
         "tasks": [],
     }
-    for env_id in plan["tasks"]:
-        rec = profile_task(env_id, int(steps or plan["steps"]), plan["repeats"], plan["overrides"])
+    stem = plan.get("stem", "learn_profile")
+    for label, env_id, overrides in plan["runs"]():
+        n = int(steps or plan["steps"])
+        rec = profile_task(env_id, n, plan["repeats"], overrides, label)
         for info in rec["jitted"].values():
             info["fraction_of_peak"] = info["gflops_per_s"] * 1e9 / peak["flops_per_s"]
         result["tasks"].append(rec)
         result["wall_s"] = time.perf_counter() - t0
-        harness.write_json(out / "learn_profile.json", result)
+        harness.write_json(out / f"{stem}.json", result)
     result["load_average_end"] = harness.load_average()
-    harness.write_json(out / "learn_profile.json", result)
-    plot(result, out / "learn_profile.png")
+    harness.write_json(out / f"{stem}.json", result)
+    plot(result, out / f"{stem}.png")
     return result
+
+
+def _label(rec: dict[str, Any]) -> str:
+    """A run's name in tables: its env id, or for the sized mode its agent on its env id."""
+    label = rec.get("label", rec["env_id"])
+    return label if label == rec["env_id"] else f"{label} on {rec['env_id']}"
 
 
 def largest(rec: dict[str, Any], n: int = 3) -> list[tuple[str, float]]:
@@ -252,18 +283,18 @@ def markdown(result: dict[str, Any]) -> str:
     peak = result["matmul_peak"]["flops_per_s"] / 1e9
     lines = [f"Matmul peak (float32 {result['matmul_peak']['n']}^2): {peak:.1f} GFLOP/s.", ""]
     names = list(result["tasks"][0]["fractions"]) if result["tasks"] else []
-    head = "| task | B x T | env steps/s | " + " | ".join(names) + " |"
+    head = "| run | B x T | env steps/s | " + " | ".join(names) + " |"
     lines += [head, "|" + "---|" * (3 + len(names))]
     for rec in result["tasks"]:
         cells = " | ".join(f"{100 * rec['fractions'][k]:.1f} %" for k in names)
-        lines.append(f"| {rec['env_id']} | {rec['batch_size']} x {rec['batch_length']} | "
+        lines.append(f"| {_label(rec)} | {rec['batch_size']} x {rec['batch_length']} | "
                      f"{rec['env_steps_per_s']:.1f} | {cells} |")  # fmt: skip
-    lines += ["", "| task | jitted function | ms | GFLOP | GFLOP/s | of peak |"]
+    lines += ["", "| run | jitted function | ms | GFLOP | GFLOP/s | of peak |"]
     lines += ["|---|---|---|---|---|---|"]
     for rec in result["tasks"]:
         for name, info in rec["jitted"].items():
             lines.append(
-                f"| {rec['env_id']} | {name} | {1e3 * info['median_s']:.1f} | "
+                f"| {_label(rec)} | {name} | {1e3 * info['median_s']:.1f} | "
                 f"{info['flops'] / 1e9:.2f} | {info['gflops_per_s']:.1f} | "
                 f"{100 * info['fraction_of_peak']:.0f} % |"
             )
@@ -278,7 +309,7 @@ def plot(result: dict[str, Any], path: pathlib.Path) -> None:
         for j, (name, frac) in enumerate(rec["fractions"].items()):
             ax.barh(i, frac, left=left, color=f"C{j}", label=name if i == 0 else None)
             left += frac
-    ax.set_yticks(range(len(result["tasks"])), [r["env_id"] for r in result["tasks"]])
+    ax.set_yticks(range(len(result["tasks"])), [_label(r) for r in result["tasks"]])
     ax.set_xlabel("share of learn() wall time")
     ax.set_xlim(0, 1)
     ax.legend(fontsize=7, ncol=4, loc="upper center", bbox_to_anchor=(0.5, -0.35))
@@ -291,10 +322,12 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="RepeatPrevious-Easy, 512 steps")
     parser.add_argument("--tiny", action="store_true", help="test-sized run")
+    help = "long_memory's two sized agents on Autoencode-Easy at train_ratio 16 (issue 30)"
+    parser.add_argument("--sized", action="store_true", help=help)
     parser.add_argument("--out", default=str(harness.study_dir("learn_profile")))
     parser.add_argument("--steps", type=int, default=None, help="profiled env steps per task")
     args = parser.parse_args(argv)
-    mode = "tiny" if args.tiny else "quick" if args.quick else "full"
+    mode = "tiny" if args.tiny else "quick" if args.quick else "sized" if args.sized else "full"
     result = run(mode, args.out, args.steps)
     harness.print_report(result, markdown(result), args.out, "learn_profile")
     return result

@@ -283,3 +283,21 @@ def test_cap_diagnosis_scores_a_task_without_a_lag_from_rewards_alone() -> None:
     assert result["scored_reward_steps"] == 3 and result["scored_actor_steps"] == 3
     assert result["imagined_reward_best"] == 1.0 and result["imagined_reward_rest"] == 0.0
     assert result["reward_right_share"] == pytest.approx(2 / 3)
+
+
+def test_profile_sized_mode_profiles_long_memorys_two_sized_agents() -> None:
+    profile = _load("learn_profile")
+    lm = _load("long_memory")
+    runs = profile.sized_runs()
+    specs = {s.name: s.kwargs for s in lm.agents(lm.R2I_CPU, {})}
+    assert [label for label, _, _ in runs] == ["r2i-sized", "dreamerv3-gru-sized"]
+    for label, env_id, overrides in runs:
+        assert env_id == "r2i/Autoencode-Easy-v0"
+        # The long_memory agent's kwargs, at the --r2i-train-ratio 16 of its Autoencode runs.
+        expected = {k: v for k, v in specs[label].items() if k != "preset"}
+        assert overrides == expected | {"train_ratio": 16.0}
+    assert runs[1][2]["sequence_model"] == "gru" and runs[1][2]["deter"] == 256
+    rec = {"label": "r2i-sized", "env_id": "r2i/X-v0", "batch_size": 4, "batch_length": 256,
+           "env_steps_per_s": 9.0, "fractions": {"env": 1.0}, "jitted": {}}  # fmt: skip
+    table = profile.markdown({"matmul_peak": {"n": 2048, "flops_per_s": 5e10}, "tasks": [rec]})
+    assert "| r2i-sized on r2i/X-v0 | 4 x 256 | 9.0 | 100.0 % |" in table
