@@ -23,10 +23,11 @@ once per iteration by ``harness.count_flops``, as in the speed study) is reporte
 machine's matmul peak, measured in the same run. Writes ``<out>/learn_profile.json`` and
 ``.png`` and prints a table.
 
-``--sized`` (issue 30) profiles instead ``long_memory``'s two sized agents as its Autoencode-Easy
-runs train them (``r2i-sized`` and ``dreamerv3-gru-sized`` at ``train_ratio`` 16, 4 x 256
-windows), 4096 env steps each, to ``<out>/learn_profile_sized.json`` and ``.png``: where the two
-runs' wall times part although their train steps were matched in cost on another task's spaces.
+``--sized`` (issue 30) profiles instead ``long_memory``'s sized agents as its Autoencode-Easy runs
+train them (``r2i-sized``, ``dreamerv3-gru-sized`` and ``dreamerv3-gru-384`` at ``train_ratio``
+16, 4 x 256 windows), 4096 env steps each, to ``<out>/learn_profile_sized.json`` and ``.png``:
+where the runs' wall times part although ``gru-256``'s train step was matched in cost to the
+S3M's on another task's spaces, and which GRU width costs what the S3M does on this one.
 """
 
 from __future__ import annotations
@@ -58,15 +59,16 @@ SIZED_TASK = "r2i/Autoencode-Easy-v0"
 
 
 def sized_runs() -> list[tuple[str, str, dict[str, Any]]]:
-    """Issue 30: long_memory's ``r2i-sized`` and ``dreamerv3-gru-sized`` agents as its
-    Autoencode-Easy runs train them (``--r2i-train-ratio 16``), for where their wall times part."""
+    """Issue 30: long_memory's ``r2i-sized``, ``dreamerv3-gru-sized`` and ``dreamerv3-gru-384``
+    agents as its Autoencode-Easy runs train them (``--r2i-train-ratio 16``), for where their
+    wall times part and which GRU costs what the S3M does there."""
     from benchmarks import long_memory
 
     specs = {s.name: s.kwargs for s in long_memory.agents(long_memory.R2I_CPU, {})}
     return [
         (name, SIZED_TASK, {k: v for k, v in specs[name].items() if k != "preset"}
          | {"train_ratio": 16.0})
-        for name in ("r2i-sized", "dreamerv3-gru-sized")
+        for name in ("r2i-sized", "dreamerv3-gru-sized", "dreamerv3-gru-384")
     ]  # fmt: skip
 
 
@@ -329,7 +331,8 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     args = parser.parse_args(argv)
     mode = "tiny" if args.tiny else "quick" if args.quick else "sized" if args.sized else "full"
     result = run(mode, args.out, args.steps)
-    harness.print_report(result, markdown(result), args.out, "learn_profile")
+    stem = MODES[mode].get("stem", "learn_profile")
+    harness.print_report(result, markdown(result), args.out, stem)
     return result
 
 

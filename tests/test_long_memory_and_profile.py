@@ -290,14 +290,30 @@ def test_profile_sized_mode_profiles_long_memorys_two_sized_agents() -> None:
     lm = _load("long_memory")
     runs = profile.sized_runs()
     specs = {s.name: s.kwargs for s in lm.agents(lm.R2I_CPU, {})}
-    assert [label for label, _, _ in runs] == ["r2i-sized", "dreamerv3-gru-sized"]
+    assert [label for label, _, _ in runs] == [
+        "r2i-sized", "dreamerv3-gru-sized", "dreamerv3-gru-384"
+    ]  # fmt: skip
     for label, env_id, overrides in runs:
         assert env_id == "r2i/Autoencode-Easy-v0"
         # The long_memory agent's kwargs, at the --r2i-train-ratio 16 of its Autoencode runs.
         expected = {k: v for k, v in specs[label].items() if k != "preset"}
         assert overrides == expected | {"train_ratio": 16.0}
     assert runs[1][2]["sequence_model"] == "gru" and runs[1][2]["deter"] == 256
+    assert runs[2][2]["sequence_model"] == "gru" and runs[2][2]["units"] == 384
     rec = {"label": "r2i-sized", "env_id": "r2i/X-v0", "batch_size": 4, "batch_length": 256,
            "env_steps_per_s": 9.0, "fractions": {"env": 1.0}, "jitted": {}}  # fmt: skip
     table = profile.markdown({"matmul_peak": {"n": 2048, "flops_per_s": 5e10}, "tasks": [rec]})
     assert "| r2i-sized on r2i/X-v0 | 4 x 256 | 9.0 | 100.0 % |" in table
+
+
+@pytest.mark.parametrize(("flag", "stem"), [("--sized", "learn_profile_sized"),
+                                            ("--quick", "learn_profile")])  # fmt: skip
+def test_profile_main_names_the_files_its_mode_wrote(
+    flag: str, stem: str, monkeypatch: pytest.MonkeyPatch, capsys: pytest.CaptureFixture[str],
+    tmp_path: pathlib.Path,
+) -> None:  # fmt: skip
+    profile = _load("learn_profile")
+    fake = {"wall_s": 1.0, "matmul_peak": {"n": 2048, "flops_per_s": 5e10}, "tasks": []}
+    monkeypatch.setattr(profile, "run", lambda mode, out, steps: fake)
+    profile.main([flag, "--out", str(tmp_path)])
+    assert f"wrote {tmp_path}/{stem}.json and {stem}.png" in capsys.readouterr().out
