@@ -181,6 +181,17 @@ def sized_runs() -> str:
     return "\n".join(lines)
 
 
+def _profiled_cost(run: dict[str, Any]) -> float | None:
+    """A sized GRU run's train-step seconds over the sized S3M's, where ``learn_profile
+    --sized`` profiled both on the run's env and train_ratio; else ``None``."""
+    path = RESULTS / "learn_profile" / "learn_profile_sized.json"
+    tasks = json.loads(path.read_text(encoding="utf-8"))["tasks"] if path.exists() else []
+    key = (run["env_id"], run["resolved"]["train_ratio"])
+    s = {t["label"]: t["jitted"]["train_step"]["median_s"] for t in tasks
+         if (t["env_id"], t["train_ratio"]) == key}  # fmt: skip
+    return s[run["agent"]] / s["r2i-sized"] if {run["agent"], "r2i-sized"} <= set(s) else None
+
+
 def memory_summary() -> str:
     """The README's sentences on how much R2I remembers on a CPU (issue 30), from the JSONs."""
     capacity = _benchmark("memory_capacity")
@@ -210,12 +221,20 @@ def memory_summary() -> str:
         if size["sequence_model"] == "s3m":
             who = (f"The full agent with that S3M ({size['n_layers']} x P {size['state_size']} x "
                    f"H {size['units']}, train_ratio {size['train_ratio']:g})")  # fmt: skip
+        elif (ratio := _profiled_cost(runs[0])) is not None:
+            who = (f"The GRU at units = deter = {size['units']} (train_ratio "
+                   f"{size['train_ratio']:g}; its train step {ratio:.2f}x the S3M's on this "
+                   "task's spaces, "
+                   "[learn_profile](benchmarks/results/learn_profile/README.md))")  # fmt: skip
         else:
             who = (f"The GRU of equal train-step cost (units = deter = {size['units']}, "
                    f"[agent_cost](benchmarks/results/agent_cost/README.md))")  # fmt: skip
+        mean = ""
+        if len(runs) > 1 and not any(r.get("partial") for r in runs):
+            mean = f" (mean {statistics.fmean(r['final_return'] for r in runs):.2f})"
         parts.append(
-            f"{who} on {task}, seed{'s' if len(runs) > 1 else ''} {seeds}: return {returns} "
-            f"after {steps} env steps, first at its target {goal:g} or above: {first}; "
+            f"{who} on {task}, seed{'s' if len(runs) > 1 else ''} {seeds}: return {returns}"
+            f"{mean} after {steps} env steps, first at its target {goal:g} or above: {first}; "
             f"{minutes} min on one core each."
         )
     ae, tr16 = (_load(f"cap_diagnosis/autoencode_{k}.json") for k in ("131k", "tr16"))
