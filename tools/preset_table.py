@@ -3,13 +3,16 @@
 Every value is read from :data:`r2i_agent.config.PRESETS`; :data:`SOURCES` says where each
 comes from (a paper table or an official config), and the ``cpu`` column marks this project's
 own, measured departures. ``tools/generated.py`` writes :func:`presets_table` into README.md,
-and :func:`memory_sizes_table` (what the cpu preset's memory rule picks) into docs/presets.md.
+and :func:`memory_sizes_table` (what the cpu preset's memory rule picks) and
+:func:`presets_cost_table` (what each preset costs) into docs/presets.md.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import statistics
 from collections.abc import Callable
+from typing import Any
 
 from r2i_agent.budget import fit_task
 from r2i_agent.config import MEMORY_SIZES, PRESETS, R2IConfig, get_preset
@@ -187,3 +190,50 @@ def memory_sizes_table(records: list[dict]) -> str:
     rows += ["", f"The other {len(others)} bundled ids ({', '.join(others[:3])}, ...) declare "
              "no demand and keep the cpu preset's 2 x 64 x 128."]  # fmt: skip
     return "\n".join(rows)
+
+
+def presets_cost_table(
+    profile: dict[str, Any], speed: dict[str, Any], built: dict[str, Any]
+) -> str:
+    """What each preset costs on this project's CPU (docs/presets.md), from the learn_profile,
+    speed and construction JSONs and the presets' own batch shapes and train ratios."""
+    task = profile["tasks"][0]
+    step = task["jitted"]["train_step"]
+    popgym = next(r for r in speed["records"] if (r["setting"], r["sequence_model"], r["scan"],
+                  r["batch_length"]) == ("popgym512", "s3m", "parallel", 1024))  # fmt: skip
+
+    def build_s(preset: str) -> str:
+        runs = [r for r in built["records"] if r["preset"] == preset]
+        if not runs:
+            return "not measured"
+        cold, warm = (
+            statistics.median(r["construct_s"] for r in runs if r["cache"] == cache)
+            for cache in ("cold", "warm")
+        )
+        link = "[construction](benchmarks/construction/README.md)"
+        return f"{cold:.1f} s / {warm:.1f} s ({built['machine']['cpu_model']}, {link})"
+
+    lines = [
+        "| preset | train step on a 2-core CPU | env steps per train step | CPU time per million "
+        "env steps | build (cold / warm XLA cache) | GPU |",
+        "|---|---|---|---|---|---|",
+    ]
+    for name in PRESETS:
+        config = get_preset(name)
+        per_step = config.batch_size * config.batch_length / config.train_ratio
+        shape = f"{config.batch_size} x {config.batch_length} at train_ratio {config.train_ratio:g}"
+        train, million = "not measured", "not measured"
+        if name == "cpu":
+            where = f"{task['env_id']} at {task['batch_size']} x {task['batch_length']}"
+            link = "[learn_profile](benchmarks/learn_profile/README.md)"
+            train = f"{step['median_s']:.2f} s, {step['flops'] / 1e9:.1f} GFLOP ({where}, {link})"
+            days = 1e6 / task["env_steps_per_s"] / 86400
+            million = f"{days:.1f} days ({task['env_steps_per_s']:.1f} env steps/s in learn())"
+        elif name == "small-memory":
+            seconds = popgym["train_step_ms"] / 1e3
+            train = (f"not measured at its exact sizes; {seconds:.1f} s at the nearest size timed "
+                     "(popgym512, 4 x 1024; [speed](benchmarks/speed/README.md))")  # fmt: skip
+            million = f"at least {seconds / per_step * 1e6 / 86400:.1f} days (train steps alone)"
+        lines.append(f"| `{name}` | {train} | {per_step:g} ({shape}) | {million} | "
+                     f"{build_s(name)} | not measured |")  # fmt: skip
+    return "\n".join(lines)
