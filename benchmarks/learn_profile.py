@@ -74,9 +74,15 @@ def sized_runs() -> list[tuple[str, str, dict[str, Any]]]:
 
 # Each mode profiles runs of (label, env id, R2I overrides), and writes <out>/<stem>.json.
 MODES: dict[str, dict[str, Any]] = {
-    "full": dict(runs=lambda: [(t, t, {}) for t in TASKS], steps=2048, repeats=10),
-    "quick": dict(runs=lambda: [(TASKS[0], TASKS[0], {})], steps=512, repeats=5),
-    "tiny": dict(runs=lambda: [(TASKS[0], TASKS[0], TINY)], steps=64, repeats=2),
+    "full": dict(
+        runs=lambda: [(t, t, {}) for t in TASKS], steps=2048, repeats=10, stem="learn_profile"
+    ),
+    "quick": dict(
+        runs=lambda: [(TASKS[0], TASKS[0], {})], steps=512, repeats=5, stem="learn_profile"
+    ),
+    "tiny": dict(
+        runs=lambda: [(TASKS[0], TASKS[0], TINY)], steps=64, repeats=2, stem="learn_profile"
+    ),
     "sized": dict(runs=sized_runs, steps=4096, repeats=10, stem="learn_profile_sized"),
 }
 
@@ -256,7 +262,7 @@ def run(mode: str, out: str | os.PathLike[str], steps: int | None = None) -> dic
         "matmul_peak": {k: v for k, v in peak.items() if k != "times_s"},
         "tasks": [],
     }
-    stem = plan.get("stem", "learn_profile")
+    stem = plan["stem"]
     for label, env_id, overrides in plan["runs"]():
         n = int(steps or plan["steps"])
         rec = profile_task(env_id, n, plan["repeats"], overrides, label)
@@ -324,15 +330,14 @@ def main(argv: list[str] | None = None) -> dict[str, Any]:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--quick", action="store_true", help="RepeatPrevious-Easy, 512 steps")
     parser.add_argument("--tiny", action="store_true", help="test-sized run")
-    help = "long_memory's two sized agents on Autoencode-Easy at train_ratio 16 (issue 30)"
+    help = "long_memory's sized agents on Autoencode-Easy at train_ratio 16 (issue 30)"
     parser.add_argument("--sized", action="store_true", help=help)
     parser.add_argument("--out", default=str(harness.study_dir("learn_profile")))
     parser.add_argument("--steps", type=int, default=None, help="profiled env steps per task")
     args = parser.parse_args(argv)
     mode = "tiny" if args.tiny else "quick" if args.quick else "sized" if args.sized else "full"
     result = run(mode, args.out, args.steps)
-    stem = MODES[mode].get("stem", "learn_profile")
-    harness.print_report(result, markdown(result), args.out, stem)
+    harness.print_report(result, markdown(result), args.out, MODES[mode]["stem"])
     return result
 
 

@@ -53,9 +53,9 @@ PAPER_LOSS = harness.PAPER_LOSS
 R2I_CPU = {"preset": "cpu"}
 SIZED = {"train_ratio": 64.0}
 GRU_EQUAL_COST = {"units": 256, "deter": 256}
-# On Autoencode-Easy at train_ratio 16 gru-256 is the cheaper run (learn_profile_sized: its
-# train step 0.6x the sized S3M's, and 0.64x-0.65x the wall time of each seed's run), so the
-# next width up of agent_cost's sweep, whose train step there is 1.79x gru-256's.
+# On Autoencode-Easy at train_ratio 16 gru-256 is the cheaper run (its train step is a fraction
+# of the sized S3M's there), so the equal-cost GRU is the next width up of agent_cost's sweep
+# (benchmarks/results/learn_profile/learn_profile_sized.json has both ratios).
 GRU_AUTOENCODE = {"units": 384, "deter": 384}
 R2I_TINY = {"preset": "cpu", "batch_size": 2, "batch_length": 8, "learning_starts": 32,
             "train_ratio": 16}  # fmt: skip

@@ -285,7 +285,7 @@ def test_cap_diagnosis_scores_a_task_without_a_lag_from_rewards_alone() -> None:
     assert result["reward_right_share"] == pytest.approx(2 / 3)
 
 
-def test_profile_sized_mode_profiles_long_memorys_two_sized_agents() -> None:
+def test_profile_sized_mode_profiles_long_memorys_sized_agents() -> None:
     profile = _load("learn_profile")
     lm = _load("long_memory")
     runs = profile.sized_runs()

@@ -184,8 +184,8 @@ def sized_runs() -> str:
 def _profiled_cost(run: dict[str, Any]) -> float | None:
     """A sized GRU run's train-step seconds over the sized S3M's, where ``learn_profile
     --sized`` profiled both on the run's env and train_ratio; else ``None``."""
-    path = RESULTS / "learn_profile" / "learn_profile_sized.json"
-    tasks = json.loads(path.read_text(encoding="utf-8"))["tasks"] if path.exists() else []
+    rel = "learn_profile/learn_profile_sized.json"
+    tasks = _load(rel)["tasks"] if (RESULTS / rel).exists() else []
     key = (run["env_id"], run["resolved"]["train_ratio"])
     s = {t["label"]: t["jitted"]["train_step"]["median_s"] for t in tasks
          if (t["env_id"], t["train_ratio"]) == key}  # fmt: skip
